@@ -1,0 +1,96 @@
+"""Vectorized unit-quaternion arithmetic on plain arrays, scalar-last ``(x, y, z, w)`` like scipy.
+
+Why not `scipy.spatial.transform.Rotation` here: composing 310,000 rotations through Rotation
+objects took 0.4 s on the dev machine (object construction and normalisation on every call),
+forty times the forward-kinematics budget. These few formulas on ``(..., 4)`` arrays do the same
+in a few milliseconds. Everything else (Euler angles, matrices) goes through scipy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["mul", "conj", "rotate", "normalize", "continuous", "log", "exp", "identity", "angle"]
+
+
+def identity(shape: tuple[int, ...]) -> np.ndarray:
+    """Identity quaternions of shape ``shape + (4,)``."""
+    q = np.zeros(tuple(shape) + (4,))
+    q[..., 3] = 1.0
+    return q
+
+
+def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` (apply b, then a), broadcasting over leading axes."""
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def conj(q: np.ndarray) -> np.ndarray:
+    """Conjugate, the inverse of a unit quaternion."""
+    out = q.copy()
+    out[..., :3] *= -1.0
+    return out
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``."""
+    u = q[..., :3]
+    w = q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """Scale to unit length along the last axis."""
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Flip signs along ``axis`` (time) so consecutive quaternions have a non-negative dot.
+
+    q and -q are the same rotation; interpolation and prediction need the nearer one.
+    """
+    q = np.moveaxis(np.array(q, dtype=float, copy=True), axis, 0)
+    if q.shape[0] > 1:
+        dots = np.einsum("t...k,t...k->t...", q[1:], q[:-1])
+        flips = np.cumsum(dots < 0.0, axis=0) % 2 == 1
+        q[1:][flips] *= -1.0
+    return np.moveaxis(q, 0, axis)
+
+
+def log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis times angle, radians) of unit quaternions, ``(..., 3)``.
+
+    Takes the shorter of q and -q, so the angle is in [0, pi].
+    """
+    q = np.where(q[..., 3:4] < 0.0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 3])
+    # angle / sin(angle / 2) -> 2 as s -> 0; use the series there to stay exact near identity
+    small = s < 1e-8
+    scale = np.where(small, 2.0 / np.maximum(q[..., 3], 1e-300), angle / np.where(small, 1.0, s))
+    return q[..., :3] * scale[..., None]
+
+
+def exp(v: np.ndarray) -> np.ndarray:
+    """Unit quaternions of rotation vectors ``v (..., 3)``."""
+    theta = np.linalg.norm(v, axis=-1)
+    half = 0.5 * theta
+    small = theta < 1e-8
+    k = np.where(small, 0.5 - theta**2 / 48.0, np.sin(half) / np.where(small, 1.0, theta))
+    out = np.empty(v.shape[:-1] + (4,))
+    out[..., :3] = v * k[..., None]
+    out[..., 3] = np.cos(half)
+    return out
+
+
+def angle(q: np.ndarray) -> np.ndarray:
+    """Rotation angle in radians, in [0, pi], of unit quaternions."""
+    return 2.0 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3]))

@@ -1,0 +1,1 @@
+"""mocodec formats layer: mocap readers and writers, and the container."""

@@ -1,0 +1,1 @@
+"""mocodec tools layer: the command line, reports and benchmarks."""

@@ -1,0 +1,90 @@
+"""The `mocodec` command.
+
+Every subcommand prints a table for people and takes ``--json`` for scripts. Errors are one line
+on stderr naming the file and what to do, and the exit status is 1 (2 for a bad command line);
+set MOCODEC_DEBUG=1 to see a traceback as well.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import traceback
+
+from ..codec.errors import MocodecError
+from ..formats.load import load_clip
+from .info import clip_info, format_clip_info
+
+__all__ = ["main", "build_parser"]
+
+
+def add_input_options(p: argparse.ArgumentParser) -> None:
+    """Options every command that reads mocap files takes."""
+    p.add_argument("--asf", metavar="SKELETON.asf", default=None,
+                   help="AMC input: the ASF skeleton file (default: the one .asf beside the AMC, or the best-named one nearby)")
+    p.add_argument("--fps", type=float, default=None, metavar="HZ",
+                   help="AMC input: frames per second, which AMC files do not store (default: 120, as CMU and HDM05)")
+    p.add_argument("--units", choices=["m", "cm", "mm", "inch", "acclaim"], default=None,
+                   help="BVH input: length unit of the file's numbers (default: guessed from the skeleton's height, "
+                        "which is 1.2-2.2 m for a person; 'acclaim' is inch/0.45 = 0.0564 m, as CMU files use)")
+
+
+def read_input(args, path):
+    return load_clip(path, asf=args.asf, fps=args.fps, units=args.units)
+
+
+def cmd_info(args) -> int:
+    infos = []
+    for path in args.files:
+        infos.append(clip_info(read_input(args, path), path=str(path)))
+    if args.json:
+        print(json.dumps(infos[0] if len(infos) == 1 else infos, indent=2))
+    else:
+        print("\n\n".join(format_clip_info(i) for i in infos))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mocodec",
+        description="Motion-capture compression: LRI keyframes plus spline residuals in an HDF5/zstd container.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    p = sub.add_parser("info", help="describe mocap files: skeleton, frames, rate, units, tracks",
+                       description="Describe mocap files (BVH, ASF/AMC): skeleton, frames, rate, duration, units, tracks.")
+    p.add_argument("files", nargs="+", metavar="FILE", help="BVH or AMC files")
+    add_input_options(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of text (one object per file)")
+    p.set_defaults(run=cmd_info)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except MocodecError as e:
+        print(f"mocodec {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"mocodec {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        print(f"mocodec {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except Exception as e:  # a bug: say so in one line, keep the traceback for MOCODEC_DEBUG
+        if os.environ.get("MOCODEC_DEBUG"):
+            traceback.print_exc()
+        print(f"mocodec {args.command}: internal error: {type(e).__name__}: {e} "
+              "(please report it; set MOCODEC_DEBUG=1 for a traceback)", file=sys.stderr)
+        return 70
+    finally:
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

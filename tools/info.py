@@ -1,0 +1,57 @@
+"""`mocodec info`: what a mocap file holds."""
+
+from __future__ import annotations
+
+from ..codec.clip import Clip
+from ..codec.kinematics import skeleton_height
+
+__all__ = ["clip_info", "format_clip_info"]
+
+
+def clip_info(clip: Clip, path: str = "") -> dict:
+    """A JSON-ready description of a clip: skeleton, timing, units and track statistics."""
+    sk = clip.skeleton
+    rot_const, tr_const = clip.constant_tracks()
+    has_rot = [bool(o) for o in sk.rotation_orders]
+    has_pos = sk.has_position
+    height = skeleton_height(sk)
+    return {
+        "path": path,
+        "name": clip.name,
+        "frame_count": clip.frame_count,
+        "fps": clip.fps,
+        "exact_fps": clip.exact_fps,
+        "frame_time": clip.frame_time,
+        "duration_s": clip.duration,
+        "units": clip.unit.name,
+        "metres_per_unit": clip.unit.metres,
+        "units_guessed": clip.unit_guessed,
+        "height_m": height * clip.unit.metres,
+        "joint_count": sk.joint_count,
+        "depth": int(sk.depth.max()),
+        "end_site_count": int(sk.end_site_parents.size),
+        "root": [sk.names[j] for j in range(sk.joint_count) if sk.parents[j] < 0],
+        "channel_count": sk.channel_count,
+        "rotation_orders": sorted(set(o for o in sk.rotation_orders if o)),
+        "rotation_tracks": int(sum(has_rot)),
+        "constant_rotation_tracks": int(sum(1 for j in range(sk.joint_count) if has_rot[j] and rot_const[j])),
+        "translation_tracks": int(has_pos.sum()),
+        "constant_translation_tracks": int((has_pos & tr_const).sum()),
+    }
+
+
+def format_clip_info(info: dict) -> str:
+    unit_note = " (guessed from the skeleton's height; pass --units to set it)" if info["units_guessed"] else ""
+    rate = f"{info['fps']:g} Hz"
+    if abs(info["exact_fps"] - info["fps"]) > 1e-9:
+        rate += f" (file says {info["exact_fps"]:.8g} Hz, frame time {info['frame_time']:.10g} s)"
+    lines = [
+        f"{info['path'] or info['name']}",
+        f"  frames      {info['frame_count']} at {rate}, {info['duration_s']:.3f} s",
+        f"  skeleton    {info['joint_count']} joints, depth {info['depth']}, {info['end_site_count']} end sites, root {', '.join(info['root'])}",
+        f"  units       {info['units']} = {info['metres_per_unit']:g} m{unit_note}; height {info['height_m']:.2f} m",
+        f"  channels    {info['channel_count']} (rotation orders {', '.join(info['rotation_orders']) or '-'})",
+        f"  tracks      {info['rotation_tracks']} rotation ({info['constant_rotation_tracks']} constant), "
+        f"{info['translation_tracks']} translation ({info['constant_translation_tracks']} constant)",
+    ]
+    return "\n".join(lines)
