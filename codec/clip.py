@@ -79,7 +79,9 @@ class Clip:
             raise InvalidClipError(
                 f"`rotations` must be unit quaternions; frame {t}, joint {self.skeleton.names[j]!r} has norm {norms[t, j]:.6g}"
             )
-        rot = np.ascontiguousarray(quat.continuous(rot / norms[..., None], axis=0))
+        if np.abs(norms - 1.0).max() > 1e-12:  # leave already-unit data bit-exact
+            rot = rot / norms[..., None]
+        rot = np.ascontiguousarray(quat.continuous(rot, axis=0))
         tr = np.ascontiguousarray(tr)
         ft = float(self.frame_time)
         if not np.isfinite(ft) or ft <= 0:

@@ -22,21 +22,23 @@ def forward_kinematics(
     ``rotations (T, J, 4)`` are local unit quaternions, ``translations (T, J, 3)`` local
     translations in the parent's frame. A root's world transform is its local one.
     """
-    frames = rotations.shape[0]
-    count = skeleton.joint_count
-    world_rot = np.empty((frames, count, 4))
-    world_pos = np.empty((frames, count, 3))
+    # Joint-major copies: gathering parents along the first axis moves contiguous blocks, which
+    # is several times faster than fancy indexing on axis 1 of (T, J, ...) arrays.
+    rot = np.ascontiguousarray(np.swapaxes(rotations, 0, 1))
+    tr = np.ascontiguousarray(np.swapaxes(translations, 0, 1))
+    world_rot = np.empty_like(rot)
+    world_pos = np.empty_like(tr)
     parents = skeleton.parents
     for level in skeleton.levels:
         par = parents[level]
         if par[0] < 0:  # depth 0 holds roots only
-            world_rot[:, level] = rotations[:, level]
-            world_pos[:, level] = translations[:, level]
+            world_rot[level] = rot[level]
+            world_pos[level] = tr[level]
             continue
-        prot = world_rot[:, par]
-        world_pos[:, level] = world_pos[:, par] + quat.rotate(prot, translations[:, level])
-        world_rot[:, level] = quat.mul(prot, rotations[:, level])
-    return world_rot, world_pos
+        prot = world_rot[par]
+        world_pos[level] = world_pos[par] + quat.rotate(prot, tr[level])
+        world_rot[level] = quat.mul(prot, rot[level])
+    return np.swapaxes(world_rot, 0, 1), np.swapaxes(world_pos, 0, 1)
 
 
 def world_positions(clip, end_sites: bool = False) -> np.ndarray:

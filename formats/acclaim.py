@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..codec import quat
 from ..codec.clip import Clip
 from ..codec.errors import InputNotFoundError, InvalidClipError, InvalidParameterError, ParseError
 from ..codec.skeleton import Skeleton
@@ -333,6 +334,7 @@ def read_amc(path, asf=None, fps: float = 120.0) -> Clip:
     frame_of_line = np.searchsorted(np.array(frame_lines), [b[0] for b in body]) - 1
     flat: list[str] = []
     where: list[int] = []
+    token_lines: list[int] = []
     for (i, toks), f in zip(body, frame_of_line):
         entry = start.get(toks[0])
         if entry is None:
@@ -344,6 +346,7 @@ def read_amc(path, asf=None, fps: float = 120.0) -> Clip:
             word = "few" if len(toks) - 1 < n else "many"
             raise ParseError(f"bone {toks[0]!r} has {len(toks) - 1} values, too {word} for its {n} dofs", spath, i + 1)
         flat.extend(toks[1:])
+        token_lines.extend([i] * n)
         base = f * width + c0
         where.extend(range(base, base + n))
     try:
@@ -362,8 +365,8 @@ def read_amc(path, asf=None, fps: float = 120.0) -> Clip:
         nonfinite = ~np.isfinite(parsed)
         if nonfinite.any():
             k = int(np.nonzero(nonfinite)[0][0])
-            f, c = divmod(where[k], width)
-            raise ParseError(f"frame {f} holds NaN or infinity", spath, frame_lines[f] + 1)
+            f = where[k] // width
+            raise ParseError(f"frame {f} holds NaN or infinity", spath, token_lines[k] + 1)
         f, c = np.argwhere(bad)[0]
         bone = next(n for n, (_, c0, k) in start.items() if c0 <= c < c0 + k)
         raise ParseError(f"frame {f} has no line for bone {bone!r}", spath, frame_lines[f] + 1)
@@ -399,8 +402,7 @@ def _amc_motion(skel: AsfSkeleton, values: np.ndarray, start, degrees: bool):
     for order, members in groups.items():
         joints = [m[0] for m in members]
         cols = np.array([m[1] for m in members])
-        m = Rotation.from_euler(order, values[:, cols].reshape(-1, len(order)), degrees=degrees)
-        c = Rotation.from_quat(np.repeat(skel.axes[joints][None], frames, axis=0).reshape(-1, 4))
-        local = c * m * c.inv()
-        rotations[:, joints] = local.as_quat().reshape(frames, len(joints), 4)
+        m = quat.from_euler(values[:, cols], order, degrees=degrees)  # (T, n, 4), extrinsic
+        c = skel.axes[joints]
+        rotations[:, joints] = quat.mul(quat.mul(c, m), quat.conj(c))
     return rotations, translations

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..codec import quat
 from ..codec.clip import Clip
 from ..codec.errors import InvalidClipError, ParseError
 from ..codec.kinematics import skeleton_height
@@ -323,8 +324,7 @@ def _channels_to_motion(skeleton: Skeleton, values: np.ndarray):
         joints = [m[0] for m in members]
         cols = np.array([m[1] for m in members])  # (n, k)
         angles = values[:, cols]  # (T, n, k)
-        r = Rotation.from_euler(axes, angles.reshape(-1, len(axes)), degrees=True)
-        rotations[:, joints] = r.as_quat().reshape(frames, len(joints), 4)
+        rotations[:, joints] = quat.from_euler(angles, axes)
         hint[:, joints, : len(axes)] = angles
     return rotations, translations, hint
 

@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import traceback
+from pathlib import Path
 
 from ..codec.errors import MocodecError
 from ..formats.load import load_clip
@@ -46,6 +47,18 @@ def cmd_info(args) -> int:
     return 0
 
 
+def example_path() -> Path:
+    """The bundled CMU example clip (09_06 run, see tools/examples/README.md)."""
+    return Path(__file__).resolve().parent / "examples" / "09_06-run.amc"
+
+
+def cmd_demo(args) -> int:
+    path = example_path()
+    print(f"example clip: {path.name} (CMU mocap database, subject 09 trial 06; bundled with mocodec)")
+    print(format_clip_info(clip_info(load_clip(path), path=path.name)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mocodec",
@@ -59,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_input_options(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text (one object per file)")
     p.set_defaults(run=cmd_info)
+    p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",
+                       description="Run the main job on the example clip bundled with mocodec (CMU 09_06, a run).")
+    p.set_defaults(run=cmd_demo)
     return parser
 
 

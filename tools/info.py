@@ -44,7 +44,7 @@ def format_clip_info(info: dict) -> str:
     unit_note = " (guessed from the skeleton's height; pass --units to set it)" if info["units_guessed"] else ""
     rate = f"{info['fps']:g} Hz"
     if abs(info["exact_fps"] - info["fps"]) > 1e-9:
-        rate += f" (file says {info["exact_fps"]:.8g} Hz, frame time {info['frame_time']:.10g} s)"
+        rate += f" (file says {info['exact_fps']:.8g} Hz, frame time {info['frame_time']:.10g} s)"
     lines = [
         f"{info['path'] or info['name']}",
         f"  frames      {info['frame_count']} at {rate}, {info['duration_s']:.3f} s",

@@ -1,0 +1,78 @@
+"""Quaternion helpers against scipy, and forward kinematics on known values."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mocodec.codec import quat
+from mocodec.codec.kinematics import forward_kinematics, skeleton_height
+from mocodec.codec.skeleton import Skeleton
+
+
+def test_mul_rotate_match_scipy():
+    rng = np.random.default_rng(0)
+    a, b = Rotation.random(50, random_state=1), Rotation.random(50, random_state=2)
+    v = rng.normal(size=(50, 3))
+    np.testing.assert_allclose(
+        np.abs(np.einsum("ij,ij->i", quat.mul(a.as_quat(), b.as_quat()), (a * b).as_quat())), 1.0, atol=1e-12
+    )
+    np.testing.assert_allclose(quat.rotate(a.as_quat(), v), a.apply(v), atol=1e-12)
+
+
+def test_log_exp_inverse_and_match_scipy():
+    r = Rotation.random(200, random_state=3)
+    v = quat.log(r.as_quat())
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), r.magnitude(), atol=1e-12)
+    back = quat.exp(v)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", back, r.as_quat())), 1.0, atol=1e-12)
+    # near identity and at exactly zero
+    tiny = np.array([[0.0, 0.0, 0.0], [1e-12, -2e-12, 0.0]])
+    np.testing.assert_allclose(quat.log(quat.exp(tiny)), tiny, atol=1e-20)
+
+
+def test_continuous_flips_signs_over_time():
+    q = Rotation.from_euler("z", np.linspace(0, 720, 50)[:, None], degrees=True).as_quat()
+    q[::3] *= -1
+    c = quat.continuous(q[:, None, :], axis=0)[:, 0]
+    assert (np.einsum("ij,ij->i", c[1:], c[:-1]) >= 0).all()
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", c, q)), 1.0, atol=1e-12)
+
+
+def test_fk_two_bone_chain_known_values():
+    sk = Skeleton(names=("a", "b", "c"), parents=np.array([-1, 0, 1]),
+                  offsets=np.array([[0, 0, 0], [1.0, 0, 0], [0, 2.0, 0]]))
+    rot = np.zeros((2, 3, 4)); rot[..., 3] = 1
+    rot[1, 0] = Rotation.from_euler("z", 90, degrees=True).as_quat()  # root turns 90 deg about z
+    tr = np.broadcast_to(sk.offsets, (2, 3, 3)).copy()
+    tr[1, 0] = [5, 0, 0]
+    _, pos = forward_kinematics(sk, rot, tr)
+    np.testing.assert_allclose(pos[0], [[0, 0, 0], [1, 0, 0], [1, 2, 0]], atol=1e-12)
+    np.testing.assert_allclose(pos[1], [[5, 0, 0], [5, 1, 0], [3, 1, 0]], atol=1e-12)
+    assert skeleton_height(sk) == pytest.approx(2.0)
+
+
+def test_fk_branching_tree_matches_per_joint_loop():
+    rng = np.random.default_rng(5)
+    parents = np.array([-1, 0, 1, 2, 1, 4, 0, 6, -1, 8])
+    sk = Skeleton(names=tuple("abcdefghij"), parents=parents, offsets=rng.normal(size=(10, 3)))
+    rot = Rotation.random(7 * 10, random_state=6).as_quat().reshape(7, 10, 4)
+    tr = rng.normal(size=(7, 10, 3))
+    wr, wp = forward_kinematics(sk, rot, tr)
+    for t in range(7):
+        R = [None] * 10; P = [None] * 10
+        for j, p in enumerate(parents):
+            local = Rotation.from_quat(rot[t, j])
+            if p < 0:
+                R[j], P[j] = local, tr[t, j]
+            else:
+                R[j], P[j] = R[p] * local, P[p] + R[p].apply(tr[t, j])
+            np.testing.assert_allclose(wp[t, j], P[j], atol=1e-12)
+            assert abs(abs(np.dot(wr[t, j], R[j].as_quat())) - 1) < 1e-12
+
+
+@pytest.mark.parametrize("axes", ["ZXY", "ZYX", "XYZ", "XYX", "zyx", "xyz", "Z", "xy"])
+def test_from_euler_matches_scipy(axes):
+    ang = np.random.default_rng(7).uniform(-400, 400, size=(20, 3, len(axes)))
+    ours = quat.from_euler(ang, axes)
+    ref = Rotation.from_euler(axes, ang.reshape(-1, len(axes)), degrees=True).as_quat().reshape(20, 3, 4)
+    np.testing.assert_allclose(np.abs(np.einsum("...k,...k->...", ours, ref)), 1.0, atol=1e-12)
