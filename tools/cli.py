@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..codec.errors import MocodecError
 from ..formats.load import load_clip
+from . import keyframes_cmd
 from .info import clip_info, format_clip_info
 
 __all__ = ["main", "build_parser"]
@@ -72,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_input_options(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text (one object per file)")
     p.set_defaults(run=cmd_info)
+    keyframes_cmd.add_parsers(sub, add_input_options)
     p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",
                        description="Run the main job on the example clip bundled with mocodec (CMU 09_06, a run).")
     p.set_defaults(run=cmd_demo)

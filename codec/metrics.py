@@ -1,0 +1,115 @@
+"""Reconstruction error: world joint positions, local rotations, and ACL's virtual-vertex shell.
+
+All distances come back in millimetres (the clip's unit times `Unit.mm`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import quat
+from .kinematics import forward_kinematics
+from .skeleton import Skeleton
+
+__all__ = ["PoseError", "pose_error", "shell_errors", "matrix_columns", "ACL_SHELL_MM"]
+
+# ACL's default metric: virtual vertices 3 cm along each bone's local axes.
+ACL_SHELL_MM = 30.0
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """Errors of a reconstruction against the original.
+
+    Attributes:
+        max_mm, mean_mm: world joint position error (joints and end sites), over all frames.
+        max_rotation_deg: largest local joint rotation error.
+        per_frame_mm: ``(T,)`` worst joint position error of each frame.
+        worst_joint, worst_frame: where ``max_mm`` happens (joint name; end sites as ``name/end``).
+    """
+
+    max_mm: float
+    mean_mm: float
+    max_rotation_deg: float
+    per_frame_mm: np.ndarray
+    worst_joint: str
+    worst_frame: int
+
+    def to_dict(self) -> dict:
+        return {
+            "max_mm": self.max_mm,
+            "mean_mm": self.mean_mm,
+            "max_rotation_deg": self.max_rotation_deg,
+            "worst_joint": self.worst_joint,
+            "worst_frame": self.worst_frame,
+        }
+
+
+def _world_points(skeleton: Skeleton, rotations, translations) -> np.ndarray:
+    wr, wp = forward_kinematics(skeleton, rotations, translations)
+    if skeleton.end_site_parents.size == 0:
+        return wp
+    par = skeleton.end_site_parents
+    tips = wp[:, par] + quat.rotate(wr[:, par], skeleton.end_site_offsets[None])
+    return np.concatenate([wp, tips], axis=1)
+
+
+def vertex_names(skeleton: Skeleton) -> list[str]:
+    return list(skeleton.names) + [skeleton.names[p] + "/end" for p in skeleton.end_site_parents]
+
+
+def pose_error(clip, rotations: np.ndarray, translations: np.ndarray) -> PoseError:
+    """Errors of motion ``rotations (T, J, 4)``, ``translations (T, J, 3)`` against ``clip``."""
+    sk = clip.skeleton
+    mm = clip.unit.mm
+    a = _world_points(sk, clip.rotations, clip.translations)
+    b = _world_points(sk, rotations, translations)
+    dist = np.linalg.norm(a - b, axis=-1) * mm  # (T, V)
+    rel = quat.mul(quat.conj(clip.rotations), rotations)
+    rot_err = np.degrees(quat.angle(rel))
+    t, v = np.unravel_index(int(np.argmax(dist)), dist.shape)
+    return PoseError(
+        max_mm=float(dist.max()),
+        mean_mm=float(dist.mean()),
+        max_rotation_deg=float(rot_err.max()),
+        per_frame_mm=dist.max(axis=1),
+        worst_joint=vertex_names(sk)[v],
+        worst_frame=int(t),
+    )
+
+
+def matrix_columns(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` of unit quaternions ``(..., 4)``; column k is the image of axis k."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    m[..., 0, 1] = 2 * (x * y - z * w)
+    m[..., 0, 2] = 2 * (x * z + y * w)
+    m[..., 1, 0] = 2 * (x * y + z * w)
+    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    m[..., 1, 2] = 2 * (y * z - x * w)
+    m[..., 2, 0] = 2 * (x * z - y * w)
+    m[..., 2, 1] = 2 * (y * z + x * w)
+    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
+def shell_errors(skeleton: Skeleton, rot_a, tr_a, rot_b, tr_b, shell: float) -> np.ndarray:
+    """ACL's error per bone and frame ``(T, J)``, in the units of the translations.
+
+    Each bone's object-space transform moves three virtual vertices at distance ``shell`` along
+    its local x, y and z axes; the error is the largest distance between a vertex moved by the
+    original (a) and by the decoded (b) transform.
+    """
+    wra, wpa = forward_kinematics(skeleton, rot_a, tr_a)
+    wrb, wpb = forward_kinematics(skeleton, rot_b, tr_b)
+    return shell_from_world(wra, wpa, wrb, wpb, shell)
+
+
+def shell_from_world(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
+    """`shell_errors` from world rotations and positions already computed."""
+    cols = (matrix_columns(wra) - matrix_columns(wrb)) * shell  # (T, J, 3 rows, 3 axes)
+    diff = cols + (wpa - wpb)[..., :, None]
+    return np.sqrt(np.einsum("tjrk,tjrk->tjk", diff, diff).max(axis=-1))
