@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..codec.errors import MocodecError
 from ..formats.load import load_clip
-from . import keyframes_cmd
+from . import codec_cmd, keyframes_cmd
 from .info import clip_info, format_clip_info
 
 __all__ = ["main", "build_parser"]
@@ -38,13 +38,19 @@ def read_input(args, path):
 
 
 def cmd_info(args) -> int:
-    infos = []
+    infos, texts = [], []
     for path in args.files:
-        infos.append(clip_info(read_input(args, path), path=str(path)))
+        if codec_cmd.is_container(path):
+            info = codec_cmd.container_info(path)
+            texts.append(codec_cmd.format_container_info(info))
+        else:
+            info = clip_info(read_input(args, path), path=str(path))
+            texts.append(format_clip_info(info))
+        infos.append(info)
     if args.json:
-        print(json.dumps(infos[0] if len(infos) == 1 else infos, indent=2))
+        print(json.dumps(infos[0] if len(infos) == 1 else infos, indent=2, default=float))
     else:
-        print("\n\n".join(format_clip_info(i) for i in infos))
+        print("\n\n".join(texts))
     return 0
 
 
@@ -54,9 +60,31 @@ def example_path() -> Path:
 
 
 def cmd_demo(args) -> int:
+    import tempfile
+
+    from ..codec.metrics import pose_error
+    from ..formats.container import Archive, encode_clip, write_archive
+
     path = example_path()
     print(f"example clip: {path.name} (CMU mocap database, subject 09 trial 06; bundled with mocodec)")
-    print(format_clip_info(clip_info(load_clip(path), path=path.name)))
+    clip = load_clip(path)
+    print(format_clip_info(clip_info(clip, path=path.name)))
+    out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="mocodec-demo-"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    enc = encode_clip(clip)
+    mch5 = out_dir / "09_06-run.mch5"
+    write_archive(mch5, [enc])
+    with Archive(mch5) as arc:
+        back = arc.decode(arc.names[0])
+    from ..formats.bvh import write_bvh
+
+    write_bvh(back, out_dir / "09_06-run.decoded.bvh")
+    err = pose_error(clip, back.rotations, back.translations)
+    print(f"encoded: {enc.size:,} bytes ({mch5.stat().st_size:,} on disk), ratio {enc.raw_bytes / enc.size:.1f}:1 against "
+          f"raw float32, {path.stat().st_size / enc.size:.1f}:1 against the AMC file; {enc.meta['keyframe_count']} keyframes")
+    print(f"worst shell error {enc.meta['max_error_mm']:.4f} mm (bound 0.1 mm, ACL's metric) at {enc.meta['worst_joint']}, "
+          f"frame {enc.meta['worst_frame']}; worst joint position error {err.max_mm:.4f} mm")
+    print(f"wrote {mch5} and {out_dir / '09_06-run.decoded.bvh'}")
     return 0
 
 
@@ -68,14 +96,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     p = sub.add_parser("info", help="describe mocap files: skeleton, frames, rate, units, tracks",
-                       description="Describe mocap files (BVH, ASF/AMC): skeleton, frames, rate, duration, units, tracks.")
-    p.add_argument("files", nargs="+", metavar="FILE", help="BVH or AMC files")
+                       description="Describe mocap files (BVH, ASF/AMC): skeleton, frames, rate, duration, units, tracks; "
+                                   "or .mch5 files: clips, sizes, ratios, settings.")
+    p.add_argument("files", nargs="+", metavar="FILE", help="BVH, AMC or .mch5 files")
     add_input_options(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text (one object per file)")
     p.set_defaults(run=cmd_info)
     keyframes_cmd.add_parsers(sub, add_input_options)
+    codec_cmd.add_parsers(sub, add_input_options)
     p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",
                        description="Run the main job on the example clip bundled with mocodec (CMU 09_06, a run).")
+    p.add_argument("--out", metavar="DIR", default=None, help="where to write the results (default: a new temporary folder)")
     p.set_defaults(run=cmd_demo)
     return parser
 

@@ -1,0 +1,330 @@
+"""The encoder's decisions: which tracks are coded, the lattice steps that meet the error bound,
+the keyframes and chunks; and the integer streams that result. No bytes are written here.
+
+The bound is ACL's metric (`metrics.shell_errors`): virtual vertices ``shell`` along each joint's
+local axes, object space, every joint and frame. `encode` tightens until the decoded motion is
+within the bound everywhere; the container writes only what passed that check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import quat
+from .errors import InvalidParameterError
+from .keyframes import METHODS, select_keyframes
+from .kinematics import forward_kinematics
+from .lattice import Quantized, dequantize, quantize
+from .metrics import ACL_SHELL_MM, shell_from_world
+from .streams import join, split
+
+__all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD"]
+
+# The encoder's default keyframe selector: the best LRI-based one of issue 3's evaluation.
+DEFAULT_METHOD = "lri-greedy"
+
+
+@dataclass(frozen=True)
+class EncoderSettings:
+    """What the encoder is asked for. Every field has a unit and a default.
+
+    Attributes:
+        max_error_mm: the bound, millimetres on ACL's shell (default 0.1 mm = ACL's 0.01 cm).
+        shell_mm: virtual vertex distance from each joint, millimetres (default 30 = ACL's 3 cm).
+        keyframes: number of keyframes; None lets the encoder choose the smallest file.
+        keyframe_ratio: keyframes as a fraction of frames (instead of ``keyframes``).
+        method: keyframe selector (`keyframes.METHODS`), default ``lri-greedy``.
+        residuals: False for keyframes only: the bound is met by keyframe placement alone.
+        chunk_frames: target frames per chunk, the unit of random access (default 256).
+    """
+
+    max_error_mm: float = 0.1
+    shell_mm: float = ACL_SHELL_MM
+    keyframes: int | None = None
+    keyframe_ratio: float | None = None
+    method: str = DEFAULT_METHOD
+    residuals: bool = True
+    chunk_frames: int = 256
+
+    def __post_init__(self):
+        if not np.isfinite(self.max_error_mm) or self.max_error_mm <= 0:
+            raise InvalidParameterError(f"max_error must be a positive number of millimetres, got {self.max_error_mm!r}")
+        if not np.isfinite(self.shell_mm) or self.shell_mm <= 0:
+            raise InvalidParameterError(f"shell distance must be positive, got {self.shell_mm!r}")
+        if self.method not in METHODS:
+            raise InvalidParameterError(f"unknown keyframe method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.keyframes is not None and self.keyframe_ratio is not None:
+            raise InvalidParameterError("give keyframes or keyframe_ratio, not both")
+        if self.keyframe_ratio is not None and not (0 < self.keyframe_ratio <= 1):
+            raise InvalidParameterError(f"keyframe_ratio must be in (0, 1], got {self.keyframe_ratio!r}")
+        if self.keyframes is not None and self.keyframes < 2:
+            raise InvalidParameterError(f"keyframes must be at least 2, got {self.keyframes!r}")
+        if int(self.chunk_frames) < 2:
+            raise InvalidParameterError(f"chunk_frames must be at least 2, got {self.chunk_frames!r}")
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass
+class Plan:
+    """Everything the container stores for one clip, before bytes."""
+
+    lattice: Quantized
+    keys: np.ndarray  # sorted frame indices, every chunk's first and last frame included
+    chunk_starts: np.ndarray  # (C,) first frame of each chunk
+    const_rotations: np.ndarray  # (J, 4) used for joints whose rotation is not coded
+    const_translations: np.ndarray  # (J, 3) used for joints whose translation is not coded
+    max_error_mm: float  # measured worst shell error of the decoded motion
+    worst_joint: int
+    worst_frame: int
+    residuals: bool
+    stats: dict = field(default_factory=dict)
+
+
+def levers(skeleton, shell: float) -> np.ndarray:
+    """Per joint: the farthest any joint below it (itself included) plus the shell reaches, at rest.
+
+    A rotation error of e radians at joint j moves those vertices by up to ``lever_j * e``.
+    """
+    rest = skeleton.rest_positions(end_sites=False)
+    count = skeleton.joint_count
+    lever = np.full(count, shell)
+    for v in range(count):
+        a = v
+        while a >= 0:
+            lever[a] = max(lever[a], float(np.linalg.norm(rest[v] - rest[a])) + shell)
+            a = skeleton.parents[a]
+    return lever
+
+
+def _coded_tracks(clip, tol: float, lever: np.ndarray):
+    """Joints whose rotation / translation must be coded: they change by more than ``tol``."""
+    rot = clip.rotations
+    dev = quat.angle(quat.mul(quat.conj(rot[:1]), rot)).max(axis=0) * lever  # worst displacement
+    rot_joints = np.nonzero(dev > tol)[0]
+    has_pos = clip.skeleton.has_position
+    tr_dev = np.linalg.norm(clip.translations - clip.translations[:1], axis=-1).max(axis=0)
+    tr_joints = np.nonzero(has_pos & (tr_dev > tol))[0]
+    return rot_joints, tr_joints
+
+
+def _chunk_starts(frames: int, chunk_frames: int) -> np.ndarray:
+    count = max(1, int(round(frames / chunk_frames)))
+    return np.unique(np.round(np.linspace(0, frames, count + 1)[:-1]).astype(np.int64))
+
+
+def rebuild(lat: Quantized, keys: np.ndarray, chunk_starts: np.ndarray, frames: int, residuals: bool,
+            const_rot: np.ndarray, const_tr: np.ndarray):
+    """The decoded motion ``(T, J, 4), (T, J, 3)`` for a plan, through the same stream code as
+    the decoder (keys-only plans have zero residuals)."""
+    ints = np.concatenate([lat.rot_ints.reshape(frames, -1), lat.tr_ints.reshape(frames, -1)], axis=1)
+    if not residuals:
+        ints = _keys_only(ints, keys, chunk_starts, frames)
+    R, P = lat.rot_joints.size, lat.tr_joints.size
+    rot_i = ints[:, : 3 * R].reshape(frames, R, 3)
+    tr_i = ints[:, 3 * R :].reshape(frames, P, 3)
+    rot, tr = dequantize(lat.rot_steps, lat.rot_ref, rot_i, lat.tr_steps, tr_i, chunk_starts)
+    out_r = np.broadcast_to(const_rot, (frames,) + const_rot.shape).copy()
+    out_t = np.broadcast_to(const_tr, (frames,) + const_tr.shape).copy()
+    out_r[:, lat.rot_joints] = rot
+    out_t[:, lat.tr_joints] = tr
+    return out_r, out_t
+
+
+def _keys_only(ints, keys, chunk_starts, frames):
+    out = np.empty_like(ints)
+    bounds = np.append(chunk_starts, frames)
+    for c in range(chunk_starts.size):
+        a, b = bounds[c], bounds[c + 1]
+        k = keys[(keys >= a) & (keys < b)] - a
+        ks, _ = split(ints[a:b], k)
+        out[a:b] = join(ks, np.zeros((b - a - k.size, ints.shape[1]), dtype=np.int64), k, b - a)
+    return out
+
+
+def chunk_streams(plan: Plan, frames: int):
+    """Per chunk: (start, length, chunk-relative keys, ref ints (R, 3), key stream, residual stream)."""
+    lat = plan.lattice
+    ints = np.concatenate([lat.rot_ints.reshape(frames, -1), lat.tr_ints.reshape(frames, -1)], axis=1)
+    bounds = np.append(plan.chunk_starts, frames)
+    out = []
+    for c in range(plan.chunk_starts.size):
+        a, b = int(bounds[c]), int(bounds[c + 1])
+        k = plan.keys[(plan.keys >= a) & (plan.keys < b)] - a
+        ks, rs = split(ints[a:b], k)
+        if not plan.residuals:
+            rs = rs[:0]
+        out.append((a, b - a, k, lat.rot_ref[c], ks, rs))
+    return out
+
+
+def _steps(scale: float, lever: np.ndarray, rot_joints, tr_joints, unit_scale: float):
+    return scale / lever[rot_joints], np.full(tr_joints.size, scale)
+
+
+def _measure(skeleton, world, rotations, translations, shell):
+    wr, wp = forward_kinematics(skeleton, rotations, translations)
+    err = shell_from_world(world[0], world[1], wr, wp, shell)
+    return err
+
+
+def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
+    """Decide tracks, steps, keyframes and chunks so the decoded clip meets the bound.
+
+    ``size_of(plan) -> bytes`` (supplied by the container) ranks keyframe layouts by the size
+    they compress to; without it the entropy of the streams is used.
+    """
+    sk = clip.skeleton
+    frames = clip.frame_count
+    mm = clip.unit.mm
+    bound = settings.max_error_mm / mm
+    shell = settings.shell_mm / mm
+    world = forward_kinematics(sk, clip.rotations, clip.translations)
+    lever = levers(sk, shell)
+    rot_joints, tr_joints = _coded_tracks(clip, 0.01 * bound, lever)
+    const_rot = clip.rotations[0].copy()
+    const_tr = clip.translations[0].copy()
+    starts = _chunk_starts(frames, int(settings.chunk_frames))
+    ends = np.append(starts[1:] - 1, frames - 1)
+    size_of = size_of or _entropy_bytes
+
+    def lattice_for(scale):
+        rs, ts = _steps(scale, lever, rot_joints, tr_joints, 1.0)
+        return quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts)
+
+    def check(lat, keys, residuals):
+        r, t = rebuild(lat, keys, starts, frames, residuals, const_rot, const_tr)
+        err = _measure(sk, world, r, t, shell)
+        return err
+
+    stats: dict = {"passes": 0}
+    if settings.residuals:
+        lat, err = _search_scale(lattice_for, lambda lat: check(lat, np.union1d(starts, ends), True), bound, stats)
+        keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
+    else:
+        lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
+    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats)
+    # the final check, on the motion rebuilt from the chosen streams exactly as decoded
+    err = check(lat, keys, settings.residuals)
+    t, j = np.unravel_index(int(np.argmax(err)), err.shape)
+    plan.max_error_mm = float(err[t, j]) * mm
+    plan.worst_joint, plan.worst_frame = int(j), int(t)
+    if plan.max_error_mm > settings.max_error_mm:
+        raise AssertionError("internal: the plan breaks its own bound")  # never written
+    return plan
+
+
+def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int = 12):
+    """The largest global step scale whose decoded error is within the bound (errors grow about
+    linearly with the scale, so each try rescales by bound / error, a little under)."""
+    scale = bound
+    best = None
+    lo_fail = None
+    for _ in range(tries):
+        lat = lattice_for(scale)
+        err = error_of(lat)
+        stats["passes"] += 1
+        worst = float(err.max())
+        if worst <= bound:
+            if best is None or scale > best[0]:
+                best = (scale, lat, err)
+            if worst >= 0.97 * bound:
+                break
+            new = scale * min(4.0, 0.985 * bound / max(worst, 1e-30))
+            if lo_fail is not None:
+                new = min(new, 0.5 * (scale + lo_fail))
+        else:
+            lo_fail = scale if lo_fail is None else min(lo_fail, scale)
+            base = best[0] if best is not None else 0.0
+            new = max(base, scale * 0.985 * bound / worst)
+            if best is not None and new <= best[0] * 1.001:
+                break
+            if best is not None:
+                new = 0.5 * (best[0] + lo_fail) if new <= best[0] else new
+        scale = new
+    if best is None:  # keep halving until it holds; quantization error -> 0 as the scale does
+        while True:
+            scale *= 0.5
+            lat = lattice_for(scale)
+            err = error_of(lat)
+            stats["passes"] += 1
+            if float(err.max()) <= bound:
+                best = (scale, lat, err)
+                break
+    stats["scale"] = best[0]
+    return best[1], best[2]
+
+
+def _key_count(settings: EncoderSettings, frames: int) -> int | None:
+    if settings.keyframes is not None:
+        return min(int(settings.keyframes), frames)
+    if settings.keyframe_ratio is not None:
+        return min(frames, max(2, int(round(settings.keyframe_ratio * frames))))
+    return None
+
+
+def _with_ends(keys, starts, ends):
+    return np.union1d(np.union1d(keys, starts), ends)
+
+
+def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr):
+    frames = clip.frame_count
+    wanted = _key_count(settings, frames)
+    if wanted is not None:
+        return _with_ends(select_keyframes(clip, max(2, wanted), settings.method), starts, ends)
+    # the encoder's choice: the keyframe density whose streams compress smallest
+    best = None
+    for spacing in (1, 2, 3, 4, 6, 8, 12, 16):
+        count = max(2, int(round((frames - 1) / spacing)) + 1)
+        if count > frames:
+            continue
+        keys = np.arange(frames) if count == frames else select_keyframes(clip, count, settings.method)
+        keys = _with_ends(keys, starts, ends)
+        plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)
+        size = size_of(plan)
+        if best is None or size < best[0]:
+            best = (size, keys)
+        elif size > 1.15 * best[0]:
+            break  # sizes rise steadily past the best density
+    return best[1]
+
+
+def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats):
+    """Keyframes only: fine lattice (a fifth of the bound), then the fewest keys that hold it."""
+    frames = clip.frame_count
+    lat, _ = _search_scale(lattice_for, lambda lat: check(lat, np.arange(frames), True), 0.2 * bound, stats)
+    wanted = _key_count(settings, frames)
+
+    def keys_for(count):
+        return _with_ends(select_keyframes(clip, max(2, min(count, frames)), settings.method), starts, ends)
+
+    if wanted is not None:
+        keys = keys_for(wanted)
+        return lat, keys, check(lat, keys, False)
+    lo, hi = 2, frames  # fewest keys whose keys-only decode holds the bound (all frames always do)
+    best = np.arange(frames)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        keys = keys_for(mid)
+        stats["passes"] += 1
+        if float(check(lat, keys, False).max()) <= bound:
+            best, hi = keys, mid
+        else:
+            lo = mid + 1
+    return lat, best, check(lat, best, False)
+
+
+def _entropy_bytes(plan: Plan) -> float:
+    """Order-0 entropy of the plan's integer streams, in bytes: a stand-in for the coder."""
+    total = 0.0
+    frames = int(plan.lattice.rot_ints.shape[0])
+    for _, _, _, _, ks, rs in chunk_streams(plan, frames):
+        for s in (ks, rs):
+            if s.size:
+                _, counts = np.unique(s, return_counts=True)
+                p = counts / counts.sum()
+                total += float(-(counts * np.log2(p)).sum()) / 8.0
+    return total

@@ -1,0 +1,474 @@
+"""The mocodec container (SPEC.md): HDF5 through h5py, every chunk a zstd frame with a CRC-32.
+
+    /                       attrs: format = "mocodec", format_version = 1, writer
+    /clips/<name>           uint8 dataset: the clip's zstd frames back to back
+        attrs: index        uint64 (C + 1, 4): byte offset, byte length, CRC-32, first frame
+               config       JSON: the encoder settings and versions that made the clip
+
+Row 0 of ``index`` is the clip's metadata frame (JSON: skeleton, timing, units, tracks, steps,
+constants); rows 1..C are the chunks, each decodable on its own, so a frame range reads only the
+bytes of its chunks.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import zlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zstandard
+
+from ..codec import quat
+from ..codec.clip import Clip, nominal_rate
+from ..codec.encoder import EncoderSettings, Plan, chunk_streams, plan_encoding
+from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
+from ..codec.kinematics import forward_kinematics
+from ..codec.lattice import dequantize
+from ..codec.metrics import shell_from_world
+from ..codec.skeleton import Skeleton
+from ..codec.streams import join
+from ..codec.units import Unit
+from .atomic import atomic_path
+from .packing import pack_chunk, unpack_chunk
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "EncodedClip", "encode_clip", "write_archive", "Archive", "SUFFIX"]
+
+FORMAT_NAME = "mocodec"
+FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
+SUFFIX = ".mch5"
+ZSTD_LEVEL = 19
+WRITER = "mocodec 0.1.0"
+
+
+def _compress(data: bytes) -> bytes:
+    return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=False, write_dict_id=False).compress(data)
+
+
+@dataclass
+class EncodedClip:
+    """One clip ready to be written: its frames (metadata first) and what was measured."""
+
+    name: str
+    frames: list[bytes]
+    first_frames: list[int]
+    config: dict
+    meta: dict
+    raw_bytes: int  # 7 float32 per joint per frame: the raw basis
+
+    @property
+    def size(self) -> int:
+        return sum(len(f) for f in self.frames)
+
+
+def _plan_size(plan: Plan) -> int:
+    frames = int(plan.lattice.rot_ints.shape[0])
+    return sum(len(_compress(pack_chunk(L, k, ref, ks, rs))) for _, L, k, ref, ks, rs in chunk_streams(plan, frames))
+
+
+# Arrays of the metadata stored as little-endian float64 after the JSON, not as JSON text:
+# numbers like 2.2839899999999999 take 8 bytes, not 19 characters.
+BINARY_ARRAYS = (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
+                 (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"))
+
+
+def pack_meta(meta: dict) -> bytes:
+    """Metadata frame: u32 JSON length, JSON, then the float64 arrays of BINARY_ARRAYS in order."""
+    meta = json.loads(json.dumps(meta))
+    blobs = []
+    for outer, key in BINARY_ARRAYS:
+        holder = meta[outer] if outer else meta
+        arr = np.asarray(holder[key], dtype="<f8")
+        holder[key] = {"shape": list(arr.shape)}
+        blobs.append(arr.tobytes())
+    text = json.dumps(meta, separators=(",", ":")).encode()
+    return len(text).to_bytes(4, "little") + text + b"".join(blobs)
+
+
+def unpack_meta(data: bytes, what: str) -> dict:
+    try:
+        n = int.from_bytes(data[:4], "little")
+        meta = json.loads(data[4 : 4 + n])
+        pos = 4 + n
+        for outer, key in BINARY_ARRAYS:
+            holder = meta[outer] if outer else meta
+            shape = tuple(holder[key]["shape"])
+            count = int(np.prod(shape)) if shape else 1
+            arr = np.frombuffer(data, dtype="<f8", count=count, offset=pos).reshape(shape)
+            pos += 8 * count
+            holder[key] = arr.tolist()
+    except (ValueError, KeyError, TypeError) as e:
+        raise FormatError(f"{what}: malformed metadata ({e})") from None
+    if pos != len(data):
+        raise FormatError(f"{what}: metadata has bytes past its end")
+    return meta
+
+
+def _uncoded_rotations(skeleton, coded) -> np.ndarray:
+    return np.setdiff1d(np.arange(skeleton.joint_count), coded)
+
+
+def _uncoded_translations(skeleton, coded) -> np.ndarray:
+    return np.setdiff1d(np.nonzero(skeleton.has_position)[0], coded)
+
+
+def _meta(clip: Clip, plan: Plan, settings: EncoderSettings) -> dict:
+    lat = plan.lattice
+    return {
+        "name": clip.name,
+        "frame_count": clip.frame_count,
+        "frame_time": clip.frame_time,
+        "unit": {"name": clip.unit.name, "metres": clip.unit.metres, "guessed": clip.unit_guessed},
+        "skeleton": clip.skeleton.to_dict(),
+        "rotation_joints": lat.rot_joints.tolist(),
+        "rotation_steps": lat.rot_steps.tolist(),
+        "translation_joints": lat.tr_joints.tolist(),
+        "translation_steps": lat.tr_steps.tolist(),
+        # constants only for the tracks not coded; translations of joints without position
+        # channels are the skeleton's offsets
+        "constant_rotations": plan.const_rotations[_uncoded_rotations(clip.skeleton, lat.rot_joints)].tolist(),
+        "constant_translations": plan.const_translations[_uncoded_translations(clip.skeleton, lat.tr_joints)].tolist(),
+        "chunk_starts": plan.chunk_starts.tolist(),
+        "residuals": plan.residuals,
+        "keyframe_count": int(plan.keys.size),
+        "max_error_mm": plan.max_error_mm,
+        "worst_joint": clip.skeleton.names[plan.worst_joint],
+        "worst_frame": plan.worst_frame,
+    }
+
+
+def encode_clip(clip: Clip, settings: EncoderSettings | None = None, source: dict | None = None) -> EncodedClip:
+    """Encode a clip under ``settings``; the bytes are decoded and checked against the bound
+    before they are returned, so nothing that breaks it is ever written."""
+    settings = settings or EncoderSettings()
+    if not isinstance(clip, Clip):
+        raise InvalidParameterError(f"encode_clip needs a Clip, got {type(clip).__name__}")
+    plan = plan_encoding(clip, settings, size_of=_plan_size)
+    meta = _meta(clip, plan, settings)
+    frames = [_compress(pack_meta(meta))]
+    firsts = [0]
+    for start, L, k, ref, ks, rs in chunk_streams(plan, clip.frame_count):
+        frames.append(_compress(pack_chunk(L, k, ref, ks, rs)))
+        firsts.append(start)
+    config = {"settings": settings.to_dict(), "writer": WRITER, "format_version": FORMAT_VERSION}
+    if source:
+        config["source"] = source
+    enc = EncodedClip(clip.name, frames, firsts, config, meta, raw_bytes=clip.frame_count * clip.joint_count * 7 * 4)
+    # decode what is about to be written and check it
+    back = _decode_frames(frames, np.array(firsts + [clip.frame_count], dtype=np.uint64), "(encoder check)")
+    sk = clip.skeleton
+    wa = forward_kinematics(sk, clip.rotations, clip.translations)
+    wb = forward_kinematics(sk, back.rotations, back.translations)
+    worst = float(shell_from_world(wa[0], wa[1], wb[0], wb[1], settings.shell_mm / clip.unit.mm).max()) * clip.unit.mm
+    if worst > settings.max_error_mm:
+        raise AssertionError(f"internal: encoded bytes decode to {worst} mm > bound")  # never written
+    return enc
+
+
+def _clip_name(name: str, taken: set) -> str:
+    base = re.sub(r"[/\\.\s]+", "_", name).strip("_") or "clip"
+    out, n = base, 2
+    while out in taken:
+        out, n = f"{base}_{n}", n + 1
+    taken.add(out)
+    return out
+
+
+def _fixed(text: str):
+    import h5py
+
+    b = text.encode("utf-8")
+    return np.array(b, dtype=h5py.string_dtype("utf-8", max(1, len(b))))
+
+
+def _text(value) -> str:
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.ndarray):
+        return _text(value[()])
+    return str(value)
+
+
+def write_archive(path, clips: list[EncodedClip]) -> dict:
+    """Write clips into one new file at ``path`` atomically; returns their stored names."""
+    import h5py
+
+    if not clips:
+        raise InvalidParameterError("nothing to write: no clips")
+    names = {}
+    taken: set = set()
+    with atomic_path(path) as tmp:
+        # latest object headers and no metadata block aggregation keep a small file small;
+        # fixed-length strings stay in the object header (variable-length ones cost a 4 KiB heap)
+        with h5py.File(tmp, "w", libver="latest", meta_block_size=0) as f:
+            f.attrs["format"] = _fixed(FORMAT_NAME)
+            f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+            f.attrs["writer"] = _fixed(WRITER)
+            g = f.create_group("clips")
+            for enc in clips:
+                name = _clip_name(enc.name, taken)
+                data = b"".join(enc.frames)
+                offsets = np.cumsum([0] + [len(b) for b in enc.frames[:-1]])
+                index = np.array(
+                    [[o, len(b), zlib.crc32(b), first] for o, b, first in zip(offsets, enc.frames, enc.first_frames)],
+                    dtype=np.uint64,
+                )
+                ds = g.create_dataset(name, data=np.frombuffer(data, dtype=np.uint8))
+                ds.attrs["index"] = index
+                ds.attrs["config"] = _fixed(json.dumps(enc.config, separators=(",", ":")))
+                names[enc.name] = name
+    return names
+
+
+# -- reading ------------------------------------------------------------------------------------
+
+
+def _decompress(frame: bytes, what: str) -> bytes:
+    try:
+        return zstandard.ZstdDecompressor().decompress(frame)
+    except zstandard.ZstdError as e:
+        raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
+
+
+def _check_meta(meta: dict, what: str) -> dict:
+    need = ("frame_count", "frame_time", "unit", "skeleton", "rotation_joints", "rotation_steps", "translation_joints",
+            "translation_steps", "constant_rotations", "constant_translations", "chunk_starts", "residuals")
+    missing = [k for k in need if k not in meta]
+    if missing:
+        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
+    return meta
+
+
+class _ClipDecoder:
+    """What decoding one clip needs, parsed once from its metadata."""
+
+    def __init__(self, meta: dict, what: str):
+        try:
+            self.skeleton = Skeleton.from_dict(meta["skeleton"])
+            self.frames = int(meta["frame_count"])
+            self.rot_joints = np.asarray(meta["rotation_joints"], dtype=np.int64)
+            self.rot_steps = np.asarray(meta["rotation_steps"], dtype=np.float64)
+            self.tr_joints = np.asarray(meta["translation_joints"], dtype=np.int64)
+            self.tr_steps = np.asarray(meta["translation_steps"], dtype=np.float64)
+            rot_const = np.asarray(meta["constant_rotations"], dtype=np.float64).reshape(-1, 4)
+            tr_const = np.asarray(meta["constant_translations"], dtype=np.float64).reshape(-1, 3)
+            self.starts = np.asarray(meta["chunk_starts"], dtype=np.int64)
+        except (KeyError, TypeError, ValueError) as e:
+            raise FormatError(f"{what}: malformed metadata ({e})") from None
+        J = self.skeleton.joint_count
+        sk = self.skeleton
+        ur, ut = _uncoded_rotations(sk, self.rot_joints), _uncoded_translations(sk, self.tr_joints)
+        if (rot_const.shape[0] != ur.size or tr_const.shape[0] != ut.size or self.rot_steps.shape != self.rot_joints.shape
+                or self.tr_steps.shape != self.tr_joints.shape or (self.rot_joints.size and self.rot_joints.max() >= J)
+                or (self.tr_joints.size and self.tr_joints.max() >= J)):
+            raise FormatError(f"{what}: metadata arrays do not match the skeleton")
+        # full (J, ...) constants: offsets everywhere, stored constants where given
+        self.const_rot = quat.identity((J,))
+        self.const_rot[ur] = rot_const
+        self.const_tr = sk.offsets.copy()
+        self.const_tr[ut] = tr_const
+        self.meta = meta
+        self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
+
+    def chunk(self, payload: bytes, c: int, what: str):
+        """Local rotations (L, J, 4) and translations (L, J, 3) of chunk c."""
+        try:
+            L, keys, refs, ks, rs = unpack_chunk(payload)
+        except CorruptDataError as e:
+            raise CorruptDataError(f"{what}, chunk {c}: {e}") from None
+        end = self.starts[c + 1] if c + 1 < self.starts.size else self.frames
+        R, P = self.rot_joints.size, self.tr_joints.size
+        if L != end - self.starts[c] or ks.shape[1] != self.cols or refs.size != 3 * R:
+            raise CorruptDataError(f"{what}, chunk {c}: sizes do not match the clip's metadata")
+        if rs.shape[0] == 0 and keys.size < L:
+            rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
+        ints = join(ks, rs, keys, L)
+        rot_i = ints[:, : 3 * R].reshape(L, R, 3)
+        tr_i = ints[:, 3 * R :].reshape(L, P, 3)
+        rot, tr = dequantize(self.rot_steps, refs.reshape(1, R, 3), rot_i, self.tr_steps, tr_i, np.zeros(1, dtype=np.int64))
+        out_r = np.empty((L,) + self.const_rot.shape)
+        out_r[:] = self.const_rot
+        out_t = np.empty((L,) + self.const_tr.shape)
+        out_t[:] = self.const_tr
+        out_r[:, self.rot_joints] = rot
+        out_t[:, self.tr_joints] = tr
+        return out_r, out_t
+
+    def clip(self, rotations, translations, name: str) -> Clip:
+        u = self.meta["unit"]
+        return Clip(self.skeleton, rotations, translations, float(self.meta["frame_time"]),
+                    unit=Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
+
+
+def _verified(frame: bytes, crc: int, what: str) -> bytes:
+    if zlib.crc32(frame) != crc:
+        raise CorruptDataError(f"{what}: checksum mismatch; the file is damaged (this part is not decoded)")
+    return frame
+
+
+def _decode_frames(frames: list[bytes], firsts: np.ndarray, what: str) -> Clip:
+    meta = _check_meta(unpack_meta(_decompress(frames[0], what), what), what)
+    dec = _ClipDecoder(meta, what)
+    rot = np.empty((dec.frames, dec.skeleton.joint_count, 4))
+    tr = np.empty((dec.frames, dec.skeleton.joint_count, 3))
+    for c, fr in enumerate(frames[1:]):
+        a = int(dec.starts[c])
+        r, t = dec.chunk(_decompress(fr, what), c, what)
+        rot[a : a + r.shape[0]] = r
+        tr[a : a + r.shape[0]] = t
+    return dec.clip(rot, tr, meta.get("name", ""))
+
+
+class Archive:
+    """A mocodec file open for reading: ``with Archive(path) as a: clip = a.decode(a.names[0])``.
+
+    Opening checks the format name and version; every frame's CRC-32 is checked before it is
+    decompressed. Decoded chunks of the last few clips are cached for `pose`.
+    """
+
+    def __init__(self, path):
+        import h5py
+
+        p = Path(path)
+        if not p.exists():
+            raise InputNotFoundError(f"{p}: no such file", str(p))
+        if p.is_dir():
+            raise InputNotFoundError(f"{p}: is a folder, expected a file", str(p))
+        self.path = str(p)
+        try:
+            self._file = h5py.File(p, "r")
+        except OSError as e:
+            raise FormatError(f"{p}: not a mocodec file (not HDF5, or truncated: {e})") from None
+        try:
+            attrs = self._file.attrs
+            name = _text(attrs["format"]) if "format" in attrs else None
+            if name != FORMAT_NAME:
+                raise FormatError(f"{p}: not a mocodec file (format attribute is {name!r})")
+            version = attrs.get("format_version")
+            if version is None or not np.issubdtype(np.asarray(version).dtype, np.integer):
+                raise FormatError(f"{p}: no valid format_version")
+            if int(version) > FORMAT_VERSION or int(version) < 1:
+                raise UnsupportedVersionError(
+                    f"{p}: format version {int(version)}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
+                )
+            if "clips" not in self._file:
+                raise FormatError(f"{p}: missing the /clips group")
+            self.names = sorted(self._file["clips"].keys())
+        except BaseException:
+            self._file.close()
+            raise
+        self._decoders: dict[str, _ClipDecoder] = {}
+        self._cache: OrderedDict = OrderedDict()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        self._file.close()
+
+    def _dataset(self, name: str):
+        if name not in self.names:
+            raise InvalidParameterError(f"{self.path}: no clip named {name!r}; it holds {', '.join(self.names[:10])}")
+        ds = self._file["clips"][name]
+        if "index" not in ds.attrs:
+            raise FormatError(f"{self.path}: clip {name!r} has no index")
+        index = np.asarray(ds.attrs["index"], dtype=np.uint64)
+        if index.ndim != 2 or index.shape[1] != 4 or index.shape[0] < 2:
+            raise FormatError(f"{self.path}: clip {name!r} has a malformed index")
+        if int(index[-1, 0] + index[-1, 1]) > ds.shape[0]:
+            raise CorruptDataError(f"{self.path}: clip {name!r} is truncated (its index points past its data)")
+        return ds, index
+
+    def _frame(self, name: str, row: int) -> bytes:
+        ds, index = self._dataset(name)
+        off, length, crc, _ = (int(x) for x in index[row])
+        what = f"{self.path}: clip {name!r}" + (" metadata" if row == 0 else f", chunk {row - 1}")
+        return _decompress(_verified(ds[off : off + length].tobytes(), crc, what), what)
+
+    def decoder(self, name: str) -> _ClipDecoder:
+        dec = self._decoders.get(name)
+        if dec is None:
+            what = f"{self.path}: clip {name!r}"
+            meta = unpack_meta(self._frame(name, 0), what)
+            dec = self._decoders[name] = _ClipDecoder(_check_meta(meta, what), what)
+        return dec
+
+    def info(self, name: str) -> dict:
+        ds, index = self._dataset(name)
+        dec = self.decoder(name)
+        meta = dict(dec.meta)
+        meta.pop("skeleton")
+        for k in ("constant_rotations", "constant_translations", "rotation_steps", "translation_steps"):
+            meta.pop(k)
+        meta["bytes"] = int(ds.shape[0])
+        meta["chunk_count"] = int(index.shape[0] - 1)
+        meta["config"] = json.loads(_text(ds.attrs["config"])) if "config" in ds.attrs else None
+        meta["joint_count"] = dec.skeleton.joint_count
+        return meta
+
+    def _chunk(self, name: str, c: int):
+        key = (name, c)
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        dec = self.decoder(name)
+        what = f"{self.path}: clip {name!r}"
+        out = dec.chunk(self._frame(name, c + 1), c, what)
+        self._cache[key] = out
+        if len(self._cache) > 64:
+            self._cache.popitem(last=False)
+        return out
+
+    def decode(self, name: str, start: int = 0, stop: int | None = None) -> Clip:
+        """The clip, or its frames ``start:stop``, as a `Clip` (reads only the chunks needed)."""
+        dec = self.decoder(name)
+        frames = dec.frames
+        s = range(frames)[slice(start, stop)]
+        if len(s) == 0:
+            raise InvalidParameterError(f"frame range {start}:{stop} is empty for a clip of {frames} frames")
+        a, b = s.start, s.stop
+        J = dec.skeleton.joint_count
+        rot = np.empty((b - a, J, 4))
+        tr = np.empty((b - a, J, 3))
+        starts = np.append(dec.starts, frames)
+        what = f"{self.path}: clip {name!r}"
+        for c in range(int(np.searchsorted(starts, a, side="right") - 1), dec.starts.size):
+            lo, hi = int(starts[c]), int(starts[c + 1])
+            if lo >= b:
+                break
+            r, t = dec.chunk(self._frame(name, c + 1), c, what)
+            x, y = max(a, lo), min(b, hi)
+            rot[x - a : y - a] = r[x - lo : y - lo]
+            tr[x - a : y - a] = t[x - lo : y - lo]
+        return dec.clip(rot, tr, name)
+
+    def pose(self, name: str, time: float):
+        """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds, interpolated
+        between the two nearest frames (normalised lerp of rotations)."""
+        dec = self.decoder(name)
+        f = float(time) * nominal_rate(float(dec.meta["frame_time"]))
+        if not np.isfinite(f) or f < 0 or f > dec.frames - 1 + 1e-9:
+            raise InvalidParameterError(f"time {time} s is outside the clip (0 to {(dec.frames - 1) / nominal_rate(float(dec.meta['frame_time'])):.4f} s)")
+        i = min(int(f), dec.frames - 1)
+        w = f - i
+        c = int(np.searchsorted(dec.starts, i, side="right") - 1)
+        r, t = self._chunk(name, c)
+        k = i - int(dec.starts[c])
+        if w <= 0 or i + 1 >= dec.frames:
+            return r[k].copy(), t[k].copy()
+        if k + 1 < r.shape[0]:
+            r1, t1 = r[k + 1], t[k + 1]
+        else:
+            rn, tn = self._chunk(name, c + 1)
+            r1, t1 = rn[0], tn[0]
+        r0 = r[k]
+        sign = np.where(np.einsum("jk,jk->j", r0, r1) < 0, -1.0, 1.0)[:, None]
+        rot = quat.normalize((1 - w) * r0 + w * sign * r1)
+        return rot, (1 - w) * t[k] + w * t1

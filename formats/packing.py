@@ -1,0 +1,135 @@
+"""Integer streams to bytes and back (the layout SPEC.md section "Chunk payload" defines).
+
+Layout of one chunk before zstd (all integers little-endian):
+
+    u32 length L, u32 key count K, u32 residual count N, u32 columns C, u32 refs R3
+    K-1 key gaps            zigzag varint (LEB128), chunk-relative key k_i - k_{i-1}
+    R3 reference integers   zigzag varint
+    K*C key-stream values   planes (below)
+    N*C residual values     planes
+
+"Planes": the values are zigzagged (0, -1, 1, -2, ... -> 0, 1, 2, 3, ...), laid out column by
+column (all of column 0 in time order, then column 1, ...), and split into byte planes: one byte
+``W`` (1-4, the bytes the largest value needs), then the lowest byte of every value, then the
+next byte of every value, up to ``W`` planes. Measured on the dev clips (docs/performance.md):
+byte planes beat plain u8-with-escapes by 9 % on Bandai and tie on HDM05; column order beats
+frame order by 7-10 %; second differences beat first differences by 12-30 %.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from ..codec.errors import CorruptDataError
+
+__all__ = ["pack_chunk", "unpack_chunk", "zigzag", "unzigzag"]
+
+_HEADER = struct.Struct("<5I")
+
+
+def zigzag(v: np.ndarray) -> np.ndarray:
+    v = v.astype(np.int64)
+    return ((v << 1) ^ (v >> 63)).astype(np.uint64)
+
+
+def unzigzag(u: np.ndarray) -> np.ndarray:
+    u = u.astype(np.uint64)
+    return ((u >> np.uint64(1)).astype(np.int64)) ^ (-(u & np.uint64(1)).astype(np.int64))
+
+
+def _varints(values: np.ndarray) -> bytes:
+    out = bytearray()
+    for x in zigzag(np.asarray(values).reshape(-1)).tolist():
+        while True:
+            b = x & 0x7F
+            x >>= 7
+            if x:
+                out.append(b | 0x80)
+            else:
+                out.append(b)
+                break
+    return bytes(out)
+
+
+def _read_varints(buf: memoryview, pos: int, count: int) -> tuple[np.ndarray, int]:
+    out = np.empty(count, dtype=np.uint64)
+    for i in range(count):
+        x = 0
+        shift = 0
+        while True:
+            if pos >= len(buf):
+                raise CorruptDataError("chunk payload ends inside a number")
+            b = buf[pos]
+            pos += 1
+            x |= (b & 0x7F) << shift
+            if not b & 0x80:
+                break
+            shift += 7
+            if shift > 63:
+                raise CorruptDataError("chunk payload holds an over-long number")
+        out[i] = x
+    return unzigzag(out), pos
+
+
+def _planes(values: np.ndarray) -> bytes:
+    u = zigzag(np.ascontiguousarray(values.T).reshape(-1))  # column-major
+    top = int(u.max()) if u.size else 0
+    if top >= 2**32:
+        raise ValueError("lattice value out of range")
+    width = max(1, (top.bit_length() + 7) // 8)
+    u32 = u.astype("<u4")
+    planes = [((u32 >> (8 * i)) & 0xFF).astype(np.uint8).tobytes() for i in range(width)]
+    return bytes([width]) + b"".join(planes)
+
+
+def _read_planes(buf: memoryview, pos: int, rows: int, cols: int) -> tuple[np.ndarray, int]:
+    count = rows * cols
+    if pos >= len(buf):
+        raise CorruptDataError("chunk payload is shorter than its header says")
+    width = buf[pos]
+    pos += 1
+    if not 1 <= width <= 4:
+        raise CorruptDataError(f"chunk payload has an invalid plane width {width}")
+    if pos + width * count > len(buf):
+        raise CorruptDataError("chunk payload is shorter than its header says")
+    u = np.zeros(count, dtype=np.uint64)
+    for i in range(width):
+        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.uint64) << np.uint64(8 * i)
+        pos += count
+    return unzigzag(u).reshape(cols, rows).T, pos
+
+
+def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.ndarray, resid: np.ndarray) -> bytes:
+    cols = key_stream.shape[1]
+    parts = [
+        _HEADER.pack(length, keys.size, resid.shape[0], cols, refs.size),
+        _varints(np.diff(keys)),
+        _varints(refs),
+        _planes(key_stream),
+        _planes(resid) if resid.size else b"",
+    ]
+    return b"".join(parts)
+
+
+def unpack_chunk(data: bytes):
+    """(length, keys, refs (flat), key stream (K, C), residuals (N, C)); CorruptDataError on any
+    inconsistency."""
+    buf = memoryview(data)
+    if len(buf) < _HEADER.size:
+        raise CorruptDataError("chunk payload shorter than its header")
+    length, nkeys, nres, cols, nref = _HEADER.unpack_from(buf, 0)
+    if nkeys < 1 or nkeys > length or nres > length - nkeys or (nres not in (0, length - nkeys)):
+        raise CorruptDataError("chunk header counts are inconsistent")
+    pos = _HEADER.size
+    gaps, pos = _read_varints(buf, pos, nkeys - 1)
+    keys = np.concatenate([[0], np.cumsum(gaps)]).astype(np.int64)
+    if (gaps <= 0).any() or keys[-1] != length - 1:
+        raise CorruptDataError("chunk keyframes are not increasing from its first to its last frame")
+    refs, pos = _read_varints(buf, pos, nref)
+    ks, pos = _read_planes(buf, pos, nkeys, cols)
+    rs, pos = _read_planes(buf, pos, nres, cols) if nres else (np.zeros((0, cols), dtype=np.int64), pos)
+    if pos != len(buf):
+        raise CorruptDataError("chunk payload has bytes past its end")
+    return length, keys, refs, ks, rs
