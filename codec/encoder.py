@@ -266,6 +266,13 @@ def _key_count(settings: EncoderSettings, frames: int) -> int | None:
     return None
 
 
+def _select(clip, count: int, method: str) -> np.ndarray:
+    """Keyframes by ``method``; every frame when ``count`` reaches the clip's length."""
+    if count >= clip.frame_count:
+        return np.arange(clip.frame_count)
+    return select_keyframes(clip, max(2, count), method)
+
+
 def _with_ends(keys, starts, ends):
     return np.union1d(np.union1d(keys, starts), ends)
 
@@ -274,15 +281,12 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
     frames = clip.frame_count
     wanted = _key_count(settings, frames)
     if wanted is not None:
-        return _with_ends(select_keyframes(clip, max(2, wanted), settings.method), starts, ends)
+        return _with_ends(_select(clip, wanted, settings.method), starts, ends)
     # the encoder's choice: the keyframe density whose streams compress smallest
     best = None
     for spacing in (1, 2, 3, 4, 6, 8, 12, 16):
         count = max(2, int(round((frames - 1) / spacing)) + 1)
-        if count > frames:
-            continue
-        keys = np.arange(frames) if count == frames else select_keyframes(clip, count, settings.method)
-        keys = _with_ends(keys, starts, ends)
+        keys = _with_ends(_select(clip, count, settings.method), starts, ends)
         plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)
         size = size_of(plan)
         if best is None or size < best[0]:
@@ -299,7 +303,7 @@ def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, s
     wanted = _key_count(settings, frames)
 
     def keys_for(count):
-        return _with_ends(select_keyframes(clip, max(2, min(count, frames)), settings.method), starts, ends)
+        return _with_ends(_select(clip, count, settings.method), starts, ends)
 
     if wanted is not None:
         keys = keys_for(wanted)

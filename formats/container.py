@@ -12,6 +12,7 @@ bytes of its chunks.
 
 from __future__ import annotations
 
+import copy
 import json
 import re
 import zlib
@@ -77,11 +78,13 @@ BINARY_ARRAYS = (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (Non
 
 def pack_meta(meta: dict) -> bytes:
     """Metadata frame: u32 JSON length, JSON, then the float64 arrays of BINARY_ARRAYS in order."""
-    meta = json.loads(json.dumps(meta))
+    meta = copy.deepcopy(meta)
     blobs = []
     for outer, key in BINARY_ARRAYS:
         holder = meta[outer] if outer else meta
         arr = np.asarray(holder[key], dtype="<f8")
+        if key != "rotation_steps" and key != "translation_steps":
+            arr = arr.reshape(-1, 4 if key == "constant_rotations" else 3)
         holder[key] = {"shape": list(arr.shape)}
         blobs.append(arr.tobytes())
     text = json.dumps(meta, separators=(",", ":")).encode()
@@ -270,6 +273,9 @@ class _ClipDecoder:
         self.const_rot[ur] = rot_const
         self.const_tr = sk.offsets.copy()
         self.const_tr[ut] = tr_const
+        st = self.starts
+        if st.ndim != 1 or st.size < 1 or st[0] != 0 or (np.diff(st) <= 0).any() or st[-1] >= self.frames:
+            raise FormatError(f"{what}: chunk_starts must start at 0 and increase below frame_count")
         self.meta = meta
         self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
 
@@ -389,6 +395,8 @@ class Archive:
         ds, index = self._dataset(name)
         off, length, crc, _ = (int(x) for x in index[row])
         what = f"{self.path}: clip {name!r}" + (" metadata" if row == 0 else f", chunk {row - 1}")
+        if off + length > ds.shape[0]:
+            raise CorruptDataError(f"{what}: the frame lies past the end of the data (truncated file?)")
         return _decompress(_verified(ds[off : off + length].tobytes(), crc, what), what)
 
     def decoder(self, name: str) -> _ClipDecoder:
@@ -396,7 +404,11 @@ class Archive:
         if dec is None:
             what = f"{self.path}: clip {name!r}"
             meta = unpack_meta(self._frame(name, 0), what)
-            dec = self._decoders[name] = _ClipDecoder(_check_meta(meta, what), what)
+            dec = _ClipDecoder(_check_meta(meta, what), what)
+            _, index = self._dataset(name)
+            if index.shape[0] != dec.starts.size + 1:
+                raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.starts.size}")
+            self._decoders[name] = dec
         return dec
 
     def info(self, name: str) -> dict:

@@ -1,0 +1,174 @@
+"""An independent decoder written from SPEC.md alone: numpy, h5py, zstandard and the standard
+library; nothing of mocodec. It proves SPEC.md is enough to read the format."""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+
+import h5py
+import numpy as np
+import zstandard
+
+
+class SpecError(Exception):
+    pass
+
+
+def _text(v):
+    if isinstance(v, np.ndarray):
+        v = v[()]
+    return v.decode() if isinstance(v, bytes) else str(v)
+
+
+def _varints(buf, pos, count):
+    out = []
+    for _ in range(count):
+        x = shift = 0
+        while True:
+            b = buf[pos]
+            pos += 1
+            x |= (b & 0x7F) << shift
+            shift += 7
+            if not b & 0x80:
+                break
+        out.append((x >> 1) ^ -(x & 1))
+    return out, pos
+
+
+def _planes(buf, pos, rows, cols):
+    width = buf[pos]
+    pos += 1
+    count = rows * cols
+    u = np.zeros(count, dtype=np.int64)
+    for p in range(width):
+        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.int64) << (8 * p)
+        pos += count
+    signed = (u >> 1) ^ -(u & 1)
+    return signed.reshape(cols, rows).T, pos  # value m = col * rows + row
+
+
+def _spline(x, y, t):
+    """SPEC 6.2 for one column: keys x (float), values y (float), query t (float)."""
+    K = len(x)
+    if K == 1:
+        return np.full(len(t), y[0])
+    h = [x[i + 1] - x[i] for i in range(K - 1)]
+    d = [(y[i + 1] - y[i]) / h[i] for i in range(K - 1)]
+    if K == 2:
+        m = [d[0], d[0]]
+    else:
+        m = [0.0] * K
+        for i in range(1, K - 1):
+            m[i] = (h[i] * d[i - 1] + h[i - 1] * d[i]) / (h[i - 1] + h[i])
+        m[0] = d[0] + (d[0] - d[1]) * h[0] / (h[0] + h[1])
+        m[K - 1] = d[K - 2] + (d[K - 2] - d[K - 3]) * h[K - 2] / (h[K - 2] + h[K - 3])
+    out = []
+    for tt in t:
+        i = max(j for j in range(K - 1) if x[j] <= tt)
+        hh = x[i + 1] - x[i]
+        s = (tt - x[i]) / hh
+        s2 = s * s
+        s3 = s2 * s
+        out.append((2 * s3 - 3 * s2 + 1) * y[i] + (s3 - 2 * s2 + s) * hh * m[i] + (-2 * s3 + 3 * s2) * y[i + 1] + (s3 - s2) * hh * m[i + 1])
+    return np.array(out)
+
+
+def _E(u, sigma):
+    v = np.asarray(u, dtype=np.float64) * sigma
+    theta = np.sqrt(v[..., 0] ** 2 + v[..., 1] ** 2 + v[..., 2] ** 2)
+    k = np.where(theta < 1e-8, 0.5 - theta**2 / 48, np.sin(theta / 2) / np.where(theta < 1e-8, 1.0, theta))
+    return np.concatenate([v * k[..., None], np.cos(theta / 2)[..., None]], axis=-1)
+
+
+def _hamilton(a, b):
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def _frame(ds, row):
+    off, length, crc, _ = (int(v) for v in ds.attrs["index"][row])
+    if off + length > ds.shape[0]:
+        raise SpecError("truncated")
+    raw = ds[off : off + length].tobytes()
+    if zlib.crc32(raw) != crc:
+        raise SpecError("crc")
+    return zstandard.ZstdDecompressor().decompress(raw)
+
+
+def _metadata(data):
+    n = struct.unpack_from("<I", data, 0)[0]
+    meta = json.loads(data[4 : 4 + n])
+    pos = 4 + n
+    for outer, key in (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
+                       (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations")):
+        holder = meta[outer] if outer else meta
+        shape = tuple(holder[key]["shape"])
+        count = int(np.prod(shape))
+        holder[key] = np.frombuffer(data, dtype="<f8", count=count, offset=pos).reshape(shape)
+        pos += 8 * count
+    if pos != len(data):
+        raise SpecError("metadata length")
+    return meta
+
+
+def decode_file(path) -> dict:
+    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        if _text(f.attrs["format"]) != "mocodec":
+            raise SpecError("format")
+        if int(f.attrs["format_version"]) != 1:
+            raise SpecError("version")
+        for name, ds in f["clips"].items():
+            meta = _metadata(_frame(ds, 0))
+            sk = meta["skeleton"]
+            J = len(sk["names"])
+            T = meta["frame_count"]
+            rj, tj = meta["rotation_joints"], meta["translation_joints"]
+            R, P = len(rj), len(tj)
+            has_pos = [any(c.endswith("position") for c in ch) for ch in sk["channels"]]
+            rot = np.zeros((T, J, 4))
+            tr = np.zeros((T, J, 3))
+            uncoded_r = [j for j in range(J) if j not in rj]
+            rot[:, uncoded_r] = meta["constant_rotations"]
+            uncoded_t = [j for j in range(J) if has_pos[j] and j not in tj]
+            tr[:] = sk["offsets"]
+            tr[:, uncoded_t] = meta["constant_translations"]
+            starts = meta["chunk_starts"] + [T]
+            for c in range(len(starts) - 1):
+                buf = _frame(ds, c + 1)
+                L, K, N, C, A = struct.unpack_from("<5I", buf, 0)
+                pos = 20
+                gaps, pos = _varints(buf, pos, K - 1)
+                keys = np.concatenate([[0], np.cumsum(gaps)]).astype(np.int64)
+                refs, pos = _varints(buf, pos, A)
+                d, pos = _planes(buf, pos, K, C)
+                r, pos = _planes(buf, pos, N, C) if N else (None, pos)
+                if pos != len(buf) or L != starts[c + 1] - starts[c] or C != 3 * R + 3 * P:
+                    raise SpecError("chunk")
+                v = np.zeros_like(d)
+                for i in range(K):
+                    v[i] = d[i] + (0 if i == 0 else (v[0] if i == 1 else 2 * v[i - 1] - v[i - 2]))
+                n = np.zeros((L, C), dtype=np.int64)
+                n[keys] = v
+                others = [t for t in range(L) if t not in set(keys.tolist())]
+                if others:
+                    xs = keys.astype(np.float64)
+                    ts = np.array(others, dtype=np.float64)
+                    for col in range(C):
+                        pred = np.floor(_spline(list(xs), list(v[:, col].astype(np.float64)), ts) + 0.5).astype(np.int64)
+                        n[others, col] = pred + (r[:, col] if N else 0)
+                a = starts[c]
+                refs = np.array(refs).reshape(R, 3)
+                for i, j in enumerate(rj):
+                    sigma = meta["rotation_steps"][i]
+                    rho = _E(refs[i], sigma)
+                    rot[a : a + L, j] = _hamilton(rho, _E(n[:, 3 * i : 3 * i + 3], sigma))
+                for i, j in enumerate(tj):
+                    tr[a : a + L, j] = n[:, 3 * R + 3 * i : 3 * R + 3 * i + 3] * meta["translation_steps"][i]
+            out[name] = (rot, tr)
+    return out

@@ -1,0 +1,189 @@
+"""The codec keeps its bound on every joint and frame of real clips; decoding, random access,
+the command line, and bad input."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mocodec.codec.clip import Clip
+from mocodec.codec.encoder import EncoderSettings
+from mocodec.codec.errors import FormatError, InputNotFoundError, InvalidClipError, InvalidParameterError
+from mocodec.codec.metrics import shell_errors
+from mocodec.codec.skeleton import Skeleton
+from mocodec.formats.container import Archive, encode_clip, write_archive
+from mocodec.formats.load import load_clip
+from mocodec.tools.cli import main
+
+from conftest import clip_params
+
+
+def shell_mm(a, b, shell_mm=30.0):
+    return shell_errors(a.skeleton, a.rotations, a.translations, b.rotations, b.translations, shell_mm / a.unit.mm) * a.unit.mm
+
+
+def roundtrip(clip, settings, tmp_path, name="c.mch5"):
+    path = tmp_path / name
+    write_archive(path, [encode_clip(clip, settings)])
+    with Archive(path) as a:
+        return a.decode(a.names[0]), path
+
+
+@pytest.mark.parametrize("row", clip_params())
+def test_default_bound_holds_on_every_joint_and_frame(row, tmp_path):
+    clip = load_clip(row["file"])
+    back, _ = roundtrip(clip, EncoderSettings(), tmp_path)
+    err = shell_mm(clip, back)
+    assert err.shape == (clip.frame_count, clip.joint_count)
+    assert err.max() <= 0.1, f"worst {err.max():.5f} mm"
+    assert back.skeleton.names == clip.skeleton.names and back.frame_time == clip.frame_time
+
+
+@pytest.mark.parametrize("bound", [0.01, 1.0, 10.0])
+@pytest.mark.parametrize("path", ["hdm05/amc/HDM_bd_kickLFront1Reps_001_120.amc", "bandai_namco/dataset-1_run_happy_001.bvh"])
+def test_other_bounds_hold_and_looser_is_smaller(data_dir, tmp_path, bound, path):
+    clip = load_clip(data_dir / path)
+    enc = encode_clip(clip, EncoderSettings(max_error_mm=bound))
+    write_archive(tmp_path / "a.mch5", [enc])
+    with Archive(tmp_path / "a.mch5") as a:
+        back = a.decode(a.names[0])
+    assert shell_mm(clip, back).max() <= bound
+    if bound > 0.01:
+        tighter = encode_clip(clip, EncoderSettings(max_error_mm=bound / 10))
+        assert enc.size < tighter.size
+
+
+@pytest.mark.parametrize("method", ["uniform", "greedy", "lri-greedy"])
+def test_keyframes_only_meets_the_bound_by_placement(data_dir, tmp_path, method):
+    clip = load_clip(data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc")
+    back, path = roundtrip(clip, EncoderSettings(max_error_mm=5.0, residuals=False, method=method), tmp_path)
+    assert shell_mm(clip, back).max() <= 5.0
+    with Archive(path) as a:
+        info = a.info(a.names[0])
+    assert not info["residuals"] and 2 <= info["keyframe_count"] < clip.frame_count
+
+
+def test_frame_range_and_pose(data_dir, tmp_path):
+    clip = load_clip(data_dir / "cmu_asfamc/usc_csci520_starter/07_05-walk.amc")
+    back, path = roundtrip(clip, EncoderSettings(chunk_frames=64), tmp_path)
+    with Archive(path) as a:
+        name = a.names[0]
+        assert a.info(name)["chunk_count"] >= 7
+        part = a.decode(name, 100, 230)  # spans chunks
+        np.testing.assert_array_equal(part.rotations, back.rotations[100:230])
+        np.testing.assert_array_equal(part.translations, back.translations[100:230])
+        r, t = a.pose(name, 150 / 120)
+        assert np.abs(np.abs(np.einsum("jk,jk->j", r, back.rotations[150])) - 1).max() < 1e-12
+        np.testing.assert_allclose(t, back.translations[150], atol=1e-12)
+        r, t = a.pose(name, 191.5 / 120)  # between chunks' frames: halfway
+        np.testing.assert_allclose(t, 0.5 * (back.translations[191] + back.translations[192]), atol=1e-9)
+        with pytest.raises(InvalidParameterError, match="outside the clip"):
+            a.pose(name, 1000.0)
+        with pytest.raises(InvalidParameterError, match="empty"):
+            a.decode(name, 300, 300)
+
+
+def test_constant_tracks_are_stored_once(data_dir):
+    clip = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
+    enc = encode_clip(clip)
+    meta = enc.meta
+    # Bandai has position channels on all 22 joints, nearly all constant
+    assert len(meta["translation_joints"]) <= 2
+    rot_const, _ = clip.constant_tracks(tol=1e-12)
+    assert not set(np.nonzero(rot_const)[0]) & set(meta["rotation_joints"])
+
+
+def _tiny(frames):
+    sk = Skeleton(names=("a", "b"), parents=np.array([-1, 0]), offsets=np.array([[0, 0, 0], [0, 10.0, 0]]),
+                  channels=(("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation"), ("Zrotation", "Xrotation", "Yrotation")))
+    rot = Rotation.from_euler("z", np.linspace(0, 40, frames * 2).reshape(-1, 1), degrees=True).as_quat().reshape(frames, 2, 4)
+    tr = np.broadcast_to(sk.offsets, (frames, 2, 3)).copy()
+    tr[:, 0, 0] = np.linspace(0, 5, frames)
+    return Clip(sk, rot, tr, 1 / 30, unit=load_unit("cm"))
+
+
+def load_unit(name):
+    from mocodec.codec.units import parse_unit
+
+    return parse_unit(name)
+
+
+@pytest.mark.parametrize("frames", [1, 2, 3])
+def test_tiny_clips(tmp_path, frames):
+    clip = _tiny(frames)
+    back, _ = roundtrip(clip, EncoderSettings(), tmp_path)
+    assert back.frame_count == frames and shell_mm(clip, back).max() <= 0.1
+
+
+def test_bad_settings_and_clips():
+    for bad in (0, -1, float("nan"), float("inf")):
+        with pytest.raises(InvalidParameterError):
+            EncoderSettings(max_error_mm=bad)
+    with pytest.raises(InvalidParameterError, match="unknown keyframe method"):
+        EncoderSettings(method="best")
+    with pytest.raises(InvalidParameterError):
+        EncoderSettings(keyframes=1)
+    with pytest.raises(InvalidParameterError):
+        encode_clip("not a clip")
+    clip = _tiny(5)
+    rot = clip.rotations.copy()
+    rot[2, 1, 0] = np.nan
+    with pytest.raises(InvalidClipError, match="NaN"):
+        Clip(clip.skeleton, rot, clip.translations, clip.frame_time)
+    with pytest.raises(InvalidClipError, match="at least one frame"):
+        Clip(clip.skeleton, rot[:0], clip.translations[:0], clip.frame_time)
+
+
+def test_container_overhead_is_small(data_dir, tmp_path):
+    clip = load_clip(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc")  # 301 frames
+    enc = encode_clip(clip)
+    write_archive(tmp_path / "a.mch5", [enc])
+    size = os.path.getsize(tmp_path / "a.mch5")
+    assert (size - enc.size) / size <= 0.10
+
+
+def test_cli_encode_decode_info(data_dir, tmp_path, capsys):
+    src = data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh"
+    amc = data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc"
+    out = tmp_path / "two.mch5"
+    assert main(["encode", str(src), str(amc), str(out), "--max-error", "0.05cm", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["clips"]
+    assert len(rows) == 2 and all(r["max_error_mm"] <= 0.5 for r in rows) and all(r["ratio"] > 1 for r in rows)
+    assert main(["info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert len(info["clips"]) == 2 and info["clips"][0]["config"]["settings"]["max_error_mm"] == 0.5
+    bvh = tmp_path / "part.bvh"
+    assert main(["decode", str(out), str(bvh), "--clip", "dataset-1_bow_angry_001", "--frames", "5:25"]) == 0
+    capsys.readouterr()
+    assert main(["info", str(bvh), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["frame_count"] == 20
+
+
+def test_cli_never_overwrites_inputs_or_leaves_half_files(data_dir, tmp_path, capsys):
+    src = data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh"
+    out = tmp_path / "a.mch5"
+    assert main(["encode", str(src), str(out)]) == 0
+    before = out.read_bytes()
+    capsys.readouterr()
+    assert main(["encode", str(out), str(out)]) == 1  # the output is also an input
+    assert "refusing to overwrite" in capsys.readouterr().err and out.read_bytes() == before
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT x\n{\n")
+    target = tmp_path / "b.mch5"
+    assert main(["encode", str(src), str(bad), str(target)]) == 1  # one bad input: nothing written
+    err = capsys.readouterr().err
+    assert str(bad) in err and "Traceback" not in err
+    assert not target.exists() and not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert main(["encode", str(src), str(tmp_path / "nofolder" / "c.mch5")]) == 1
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["encode", str(src), str(tmp_path / "c.txt")]) == 1
+    assert main(["encode", str(src), str(out), "--max-error", "-1"]) == 1
+    assert "positive" in capsys.readouterr().err
+    assert main(["decode", str(src), str(tmp_path / "x.bvh")]) == 1  # a BVH is not a container
+    assert "not a mocodec file" in capsys.readouterr().err
+    with pytest.raises(InputNotFoundError):
+        Archive(tmp_path / "missing.mch5")
+    with pytest.raises(FormatError):
+        Archive(src)

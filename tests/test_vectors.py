@@ -1,0 +1,84 @@
+"""The committed test vectors: valid files decode to their expected frames, with the library and
+with the independent decoder written from SPEC.md; invalid files fail with their documented error."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mocodec.codec import errors
+from mocodec.formats.bvh import read_bvh
+from mocodec.formats.container import FORMAT_VERSION, Archive
+from mocodec.codec.metrics import shell_errors
+
+import spec_decoder
+
+VECTORS = Path(__file__).parent / "vectors"
+VALID = sorted((VECTORS / "valid").glob("*.mch5"))
+MANIFEST = json.loads((VECTORS / "invalid" / "manifest.json").read_text())
+
+
+def expected(path):
+    return np.load(path.with_suffix("").with_suffix(".expected.npz"))
+
+
+def test_vectors_exist():
+    assert len(VALID) >= 4 and len(MANIFEST) >= 6
+
+
+@pytest.mark.parametrize("path", VALID, ids=[p.name for p in VALID])
+def test_valid_vector_decodes_to_expected_frames(path):
+    exp = expected(path)
+    with Archive(path) as a:
+        assert a.names
+        for name in a.names:
+            clip = a.decode(name)
+            np.testing.assert_allclose(clip.rotations * np.sign(clip.rotations[..., 3:4] + 1e-300),
+                                       exp[f"{name}/rotations"] * np.sign(exp[f"{name}/rotations"][..., 3:4] + 1e-300), atol=1e-12)
+            np.testing.assert_allclose(clip.translations, exp[f"{name}/translations"], atol=1e-12)
+
+
+@pytest.mark.parametrize("path", VALID, ids=[p.name for p in VALID])
+def test_independent_spec_decoder_agrees(path):
+    ours = spec_decoder.decode_file(path)
+    exp = expected(path)
+    for name, (rot, tr) in ours.items():
+        ref = exp[f"{name}/rotations"]
+        dots = np.abs(np.einsum("tjk,tjk->tj", rot, ref))
+        assert np.abs(dots - 1).max() < 1e-12
+        np.testing.assert_allclose(tr, exp[f"{name}/translations"], atol=1e-12)
+
+
+@pytest.mark.parametrize("path", VALID, ids=[p.name for p in VALID])
+def test_valid_vector_meets_its_bound_against_its_source(path):
+    with Archive(path) as a:
+        for name in a.names:
+            info = a.info(name)
+            src = read_bvh(VECTORS / "valid" / f"{'run30' if 'run' in name else 'walk20'}.bvh", units=info["unit"]["name"])
+            clip = a.decode(name)
+            bound = info["config"]["settings"]["max_error_mm"]
+            err = shell_errors(src.skeleton, src.rotations, src.translations, clip.rotations, clip.translations,
+                               30.0 / src.unit.mm).max() * src.unit.mm
+            assert err <= bound
+
+
+@pytest.mark.parametrize("name", sorted(MANIFEST), ids=sorted(MANIFEST))
+def test_invalid_vector_is_rejected(name):
+    want = MANIFEST[name]
+    cls = getattr(errors, want["error"])
+    with pytest.raises(cls, match=want["match"]):
+        with Archive(VECTORS / "invalid" / name) as a:
+            for n in a.names:
+                a.decode(n)
+    with pytest.raises(spec_decoder.SpecError if name != "truncated.mch5" and name != "not_hdf5.mch5" else OSError):
+        try:
+            spec_decoder.decode_file(VECTORS / "invalid" / name)
+        except (KeyError, ValueError) as e:  # the minimal decoder's own way of failing
+            raise spec_decoder.SpecError(str(e)) from None
+
+
+def test_format_version_is_what_the_spec_says():
+    text = (Path(__file__).parents[1] / "SPEC.md").read_text()
+    assert f"**Format version {FORMAT_VERSION}.**" in text
+    assert f"| {FORMAT_VERSION} |" in text

@@ -1,0 +1,114 @@
+"""Write the committed test vectors (run from the repository root: python tests/vectors/make_vectors.py).
+
+Run this only when the format changes, in the same commit as SPEC.md and FORMAT_VERSION: the
+tests decode the committed files on every run, so last month's files keep decoding.
+Sources are CMU clips (free to redistribute): the bundled example and CMU 131_01 (cgspeed BVH).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import zlib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import zstandard
+
+from mocodec.codec.encoder import EncoderSettings
+from mocodec.formats.bvh import read_bvh, write_bvh
+from mocodec.formats.container import Archive, encode_clip, write_archive
+from mocodec.formats.load import load_clip
+
+HERE = Path(__file__).resolve().parent
+VALID, INVALID = HERE / "valid", HERE / "invalid"
+EXAMPLE = HERE.parents[1] / "tools" / "examples" / "09_06-run.amc"
+DATA = HERE.parents[2] / "shared" / "data"
+
+
+def source(clip, frames, path) -> object:
+    write_bvh(clip.frames(0, frames), path)
+    return read_bvh(path, units=clip.unit.name)
+
+
+def valid(name, clips_settings):
+    encoded = [encode_clip(c, s) for c, s in clips_settings]
+    out = VALID / f"{name}.mch5"
+    write_archive(out, encoded)
+    expected = {}
+    with Archive(out) as a:
+        for n in a.names:
+            d = a.decode(n)
+            expected[f"{n}/rotations"] = d.rotations
+            expected[f"{n}/translations"] = d.translations
+    np.savez_compressed(VALID / f"{name}.expected.npz", **expected)
+    return out
+
+
+def main():
+    run = source(load_clip(EXAMPLE), 30, VALID / "run30.bvh")
+    walk = source(read_bvh(DATA / "cmu_bvh/131_01.bvh"), 20, VALID / "walk20.bvh")
+    base = valid("run30_default", [(run, EncoderSettings(chunk_frames=16))])
+    valid("run30_keys_only", [(run, EncoderSettings(max_error_mm=5.0, residuals=False, method="uniform"))])
+    valid("walk20_1mm_chunks", [(walk, EncoderSettings(max_error_mm=1.0, chunk_frames=8, keyframes=7, method="uniform"))])
+    valid("archive_two_clips", [(run, EncoderSettings()), (walk, EncoderSettings(max_error_mm=0.5))])
+
+    manifest = {}
+
+    def bad(name, error, match, make):
+        path = INVALID / name
+        make(path)
+        manifest[name] = {"error": error, "match": match}
+
+    def copy_then(fn):
+        def make(path):
+            shutil.copy(base, path)
+            with h5py.File(path, "r+") as f:
+                fn(f)
+        return make
+
+    data = base.read_bytes()
+    bad("truncated.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(data[: len(data) // 2]))
+    bad("not_hdf5.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(b"HIERARCHY\nROOT x\n"))
+    bad("bad_format_name.mch5", "FormatError", "format attribute", copy_then(lambda f: f.attrs.modify("format", np.bytes_(b"mocodex"))))
+    bad("future_version.mch5", "UnsupportedVersionError", "format version 2", copy_then(lambda f: f.attrs.modify("format_version", np.int64(2))))
+    bad("missing_clips_group.mch5", "FormatError", "missing the /clips group", copy_then(lambda f: f.__delitem__("clips")))
+
+    def drop_index(f):
+        del f["clips"][list(f["clips"])[0]].attrs["index"]
+
+    bad("missing_index.mch5", "FormatError", "has no index", copy_then(drop_index))
+
+    def flip(f):
+        ds = f["clips"][list(f["clips"])[0]]
+        idx = ds.attrs["index"]
+        pos = int(idx[1, 0] + idx[1, 1] // 2)
+        ds[pos] = ds[pos] ^ 0x5A
+
+    bad("corrupted_chunk.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip))
+
+    def bad_meta(f):
+        name = list(f["clips"])[0]
+        ds = f["clips"][name]
+        idx = np.array(ds.attrs["index"])
+        junk = zstandard.ZstdCompressor().compress(b"\x05\x00\x00\x00{oops")
+        body = ds[int(idx[0, 1]):].tobytes()
+        new = np.frombuffer(junk + body, dtype=np.uint8)
+        attrs = dict(ds.attrs)
+        del f["clips"][name]
+        nd = f["clips"].create_dataset(name, data=new)
+        shift = len(junk) - int(idx[0, 1])
+        idx[0, 1] = len(junk)
+        idx[0, 2] = zlib.crc32(junk)
+        idx[1:, 0] = (idx[1:, 0].astype(np.int64) + shift).astype(np.uint64)
+        nd.attrs["index"] = idx
+        nd.attrs["config"] = attrs["config"]
+
+    bad("bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_meta))
+    (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
