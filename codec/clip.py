@@ -101,6 +101,18 @@ class Clip:
         object.__setattr__(self, "frame_time", ft)
         object.__setattr__(self, "euler_hint", hint)
 
+    @classmethod
+    def _trusted(cls, skeleton, rotations, translations, frame_time, unit, name="", unit_guessed=False) -> "Clip":
+        """A clip from arrays mocodec itself produced and knows to be valid (the decoder's
+        output): no checks, no copies. Rotations must already be sign-continuous unit
+        quaternions. Public constructors validate; this is for the decode hot path only."""
+        clip = object.__new__(cls)
+        for k, v in (("skeleton", skeleton), ("rotations", rotations), ("translations", translations),
+                     ("frame_time", float(frame_time)), ("unit", unit), ("name", name), ("euler_hint", None),
+                     ("unit_guessed", unit_guessed)):
+            object.__setattr__(clip, k, v)
+        return clip
+
     # -- sizes and rates ----------------------------------------------------------------------
     @property
     def frame_count(self) -> int:

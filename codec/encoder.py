@@ -17,7 +17,7 @@ from .errors import InvalidParameterError
 from .keyframes import METHODS, select_keyframes
 from .kinematics import forward_kinematics
 from .lattice import Quantized, dequantize, quantize
-from .metrics import ACL_SHELL_MM, shell_from_world
+from .metrics import ACL_SHELL_MM, matrix_columns, shell_from_world
 from .streams import join, split
 
 __all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD"]
@@ -82,6 +82,8 @@ class Plan:
     worst_frame: int
     residuals: bool
     stats: dict = field(default_factory=dict)
+    reference: tuple | None = None  # the original's world rotation matrices and positions
+    decoded: tuple | None = None  # the motion whose error was measured: (T, J, 4), (T, J, 3)
 
 
 def levers(skeleton, shell: float) -> np.ndarray:
@@ -161,14 +163,22 @@ def chunk_streams(plan: Plan, frames: int):
     return out
 
 
-def _steps(scale: float, lever: np.ndarray, rot_joints, tr_joints, unit_scale: float):
-    return scale / lever[rot_joints], np.full(tr_joints.size, scale)
+def _steps(scale: float, lever: np.ndarray, rot_joints, tr_joints):
+    """Lattice steps: each joint's rotation error times its lever gets the same share; an MRP
+    step is a quarter of the angle step (mrp = axis tan(angle / 4)). Rounded down to float32."""
+    return _float32_down(0.25 * scale / lever[rot_joints]), _float32_down(np.full(tr_joints.size, scale))
+
+
+def _float32_down(x: np.ndarray) -> np.ndarray:
+    """The nearest float32 at or below x, as float64: steps store in 4 bytes, exactly."""
+    f = x.astype(np.float32)
+    f = np.where(f.astype(np.float64) > x, np.nextafter(f, np.float32(0)), f)
+    return f.astype(np.float64)
 
 
 def _measure(skeleton, world, rotations, translations, shell):
     wr, wp = forward_kinematics(skeleton, rotations, translations)
-    err = shell_from_world(world[0], world[1], wr, wp, shell)
-    return err
+    return shell_from_world(world[0], world[1], wr, wp, shell)
 
 
 def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
@@ -183,6 +193,9 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     bound = settings.max_error_mm / mm
     shell = settings.shell_mm / mm
     world = forward_kinematics(sk, clip.rotations, clip.translations)
+    world_m = matrix_columns(world[0])  # the original's rotation matrices, computed once
+    world_m_jm = np.swapaxes(world_m, 2, 3)  # joint-major views, to compare with quantize's
+    world_p_jm = np.swapaxes(world[1], 0, 1)
     lever = levers(sk, shell)
     rot_joints, tr_joints = _coded_tracks(clip, 0.01 * bound, lever)
     const_rot = clip.rotations[0].copy()
@@ -192,23 +205,28 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     size_of = size_of or _entropy_bytes
 
     def lattice_for(scale):
-        rs, ts = _steps(scale, lever, rot_joints, tr_joints, 1.0)
+        rs, ts = _steps(scale, lever, rot_joints, tr_joints)
         return quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts)
 
     def check(lat, keys, residuals):
+        if residuals:  # every frame decodes to its lattice value: quantize's own FK is the decoder's
+            return shell_from_world(world_m_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, shell).T
         r, t = rebuild(lat, keys, starts, frames, residuals, const_rot, const_tr)
-        err = _measure(sk, world, r, t, shell)
-        return err
+        return _measure(sk, world, r, t, shell)
 
     stats: dict = {"passes": 0}
     if settings.residuals:
-        lat, err = _search_scale(lattice_for, lambda lat: check(lat, np.union1d(starts, ends), True), bound, stats)
+        lat, err = _search_scale(lattice_for, lambda lat: check(lat, None, True), bound, stats)
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
     else:
         lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
-    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats)
+    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats, (world_m, world[1]))
     # the final check, on the motion rebuilt from the chosen streams exactly as decoded
-    err = check(lat, keys, settings.residuals)
+    if settings.residuals:  # the lattice decodes the same whatever the keys: err stands
+        plan.decoded = (lat.decoded_rotations, lat.decoded_translations)
+    else:
+        plan.decoded = rebuild(lat, keys, starts, frames, False, const_rot, const_tr)
+        err = _measure(sk, world, plan.decoded[0], plan.decoded[1], shell)
     t, j = np.unravel_index(int(np.argmax(err)), err.shape)
     plan.max_error_mm = float(err[t, j]) * mm
     plan.worst_joint, plan.worst_frame = int(j), int(t)
@@ -217,43 +235,42 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     return plan
 
 
-def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int = 12):
-    """The largest global step scale whose decoded error is within the bound (errors grow about
-    linearly with the scale, so each try rescales by bound / error, a little under)."""
-    scale = bound
+# The step scale that lands on the bound is 0.49-0.62 of it on every dev clip measured: start there.
+SCALE_GUESS = 0.55
+
+
+def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int = 3):
+    """The largest global step scale we find whose decoded error is within the bound.
+
+    Errors grow about linearly with the scale, so each try rescales by bound / error (a little
+    under); accepted once within 92 % of the bound, or after ``tries``. The worst error is a
+    maximum over every joint and frame and jumps by +-8 % between nearby scales, so chasing the
+    last few per cent costs passes and gains little. If nothing held, the scale keeps halving
+    until it does (the error goes to 0 with the scale).
+    """
+    scale = SCALE_GUESS * bound
     best = None
-    lo_fail = None
     for _ in range(tries):
         lat = lattice_for(scale)
         err = error_of(lat)
         stats["passes"] += 1
         worst = float(err.max())
-        if worst <= bound:
-            if best is None or scale > best[0]:
-                best = (scale, lat, err)
-            if worst >= 0.97 * bound:
-                break
-            new = scale * min(4.0, 0.985 * bound / max(worst, 1e-30))
-            if lo_fail is not None:
-                new = min(new, 0.5 * (scale + lo_fail))
-        else:
-            lo_fail = scale if lo_fail is None else min(lo_fail, scale)
-            base = best[0] if best is not None else 0.0
-            new = max(base, scale * 0.985 * bound / worst)
-            if best is not None and new <= best[0] * 1.001:
-                break
-            if best is not None:
-                new = 0.5 * (best[0] + lo_fail) if new <= best[0] else new
+        stats.setdefault("trace", []).append((scale / bound, worst / bound))
+        if worst <= bound and (best is None or scale > best[0]):
+            best = (scale, lat, err)
+        if best is not None and best[2].max() >= 0.92 * bound:
+            break
+        new = scale * 0.975 * bound / max(worst, 1e-30)
+        if best is not None and new <= best[0]:
+            break
         scale = new
-    if best is None:  # keep halving until it holds; quantization error -> 0 as the scale does
-        while True:
-            scale *= 0.5
-            lat = lattice_for(scale)
-            err = error_of(lat)
-            stats["passes"] += 1
-            if float(err.max()) <= bound:
-                best = (scale, lat, err)
-                break
+    while best is None:
+        scale *= 0.5
+        lat = lattice_for(scale)
+        err = error_of(lat)
+        stats["passes"] += 1
+        if float(err.max()) <= bound:
+            best = (scale, lat, err)
     stats["scale"] = best[0]
     return best[1], best[2]
 
@@ -280,20 +297,22 @@ def _with_ends(keys, starts, ends):
 def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr):
     frames = clip.frame_count
     wanted = _key_count(settings, frames)
-    if wanted is not None:
-        return _with_ends(_select(clip, wanted, settings.method), starts, ends)
-    # the encoder's choice: the keyframe density whose streams compress smallest
-    best = None
-    for spacing in (1, 2, 3, 4, 6, 8, 12, 16):
-        count = max(2, int(round((frames - 1) / spacing)) + 1)
-        keys = _with_ends(_select(clip, count, settings.method), starts, ends)
-        plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)
-        size = size_of(plan)
-        if best is None or size < best[0]:
-            best = (size, keys)
-        elif size > 1.15 * best[0]:
-            break  # sizes rise steadily past the best density
-    return best[1]
+    if wanted is None:
+        # the encoder's choice: rank keyframe densities by the size their streams compress to
+        # (evenly spaced keys stand in for the method's, which are placed once, at the winner)
+        best = None
+        for spacing in (1, 2, 3, 4, 6, 8, 12, 16):
+            count = max(2, int(round((frames - 1) / spacing)) + 1)
+            keys = _with_ends(np.round(np.linspace(0, frames - 1, min(count, frames))).astype(np.int64), starts, ends)
+            size = size_of(Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True))
+            if best is None or size < best[0]:
+                best = (size, count)
+            else:
+                break  # sizes rise steadily past the best density
+            if count >= frames and spacing > 1:
+                break
+        wanted = best[1]
+    return _with_ends(_select(clip, wanted, settings.method), starts, ends)
 
 
 def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats):

@@ -1,55 +1,63 @@
 """Quantization of a clip's tracks onto integer lattices, closed loop down the hierarchy.
 
-Rotations. Each coded joint j has a step ``s_j`` (radians). Going down the hierarchy one depth
-level at a time, the joint's target is the local rotation that lands on the original world
-rotation given the parent's *decoded* world rotation, ``Q*_j = Ŵ_p⁻¹ · W_j``: the parent's error
-is corrected by the child instead of piling up down the chain. Per chunk c (a frame range that
-decodes on its own) the first frame's target is quantized in the chart of the identity,
-``a = round(log(Q*(t0)) / s)`` (the chunk's reference ``R = exp(a s)``), and every frame of the
-chunk relative to it, ``n(t) = round(log(R⁻¹ · Q*(t)) / s)``. The decoder rebuilds
-``Q̂(t) = exp(a s) · exp(n(t) s)`` from the joint's own integers, no hierarchy needed.
+Rotations. Each coded joint j has a step ``s_j`` in modified Rodrigues parameters (MRP,
+``mrp(q) = xyz / (1 + w)``, about a quarter of the angle in radians for small rotations). Going
+down the hierarchy one depth level at a time, the joint's target is the local rotation that
+lands on the original world rotation given the parent's *decoded* world rotation,
+``Q*_j = Ŵ_p⁻¹ · W_j``: the parent's error is corrected by the child instead of piling up down
+the chain. Per chunk c (a frame range that decodes on its own) the first frame's target is
+quantized as ``a = round(mrp(Q*(t0)) / s)`` (the chunk's reference ``R = mrp⁻¹(a s)``), and every
+frame of the chunk relative to it, ``n(t) = round(mrp(R⁻¹ · Q*(t)) / s)``. The decoder rebuilds
+``Q̂(t) = mrp⁻¹(a s) · mrp⁻¹(n(t) s)`` from the joint's own integers, no hierarchy needed, and
+``mrp⁻¹`` is rational: no trigonometry in decoding.
 
 Translations (joints whose translation changes) are quantized the same way, closed loop too:
 the target is the local translation that puts the joint at its original world position given
 the parent's decoded transform, ``T*_j = Ŵ_p⁻¹ (P_j - P̂_p)``, and ``n = round(T* / s)``.
 
-Here ``log`` is the rotation vector with angle ``2 atan2(|u|, w)`` of sign-continuous
-quaternions (so up to 2π inside a chunk), and ``exp`` its inverse.
+MRP of sign-continuous quaternions cover every rotation short of a full turn from the chunk's
+reference, as the rotation vector would, at the cost of a division instead of ``atan2``/``sin``.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from . import quat
 
-__all__ = ["Quantized", "quantize", "dequantize", "chunk_of_frames", "log_continuous"]
+__all__ = ["Quantized", "quantize", "dequantize", "chunk_of_frames"]
 
 
-@dataclass
 class Quantized:
     """Integer lattices of one clip (see the module docstring).
 
-    Attributes:
+    Attributes (time-major views, made on first use from the joint-major arrays `quantize`
+    builds, so the encoder's many trial passes never pay for the transposes):
         rot_joints: ``(R,)`` joints with coded rotations; rot_steps ``(R,)`` radians.
         rot_ref: ``(C, R, 3)`` chunk reference integers; rot_ints ``(T, R, 3)``.
         tr_joints: ``(P,)`` joints with coded translations; tr_steps ``(P,)`` in clip units.
         tr_ints: ``(T, P, 3)``.
         decoded_rotations, decoded_translations: ``(T, J, 4)``, ``(T, J, 3)``, what a decoder
-            rebuilds from the integers (constant tracks filled in).
+            rebuilds from the integers (tracks not coded hold their first frame's value).
+        world_rotations, world_positions: forward kinematics of the decoded motion; ``jm_*``
+            are the same joint-major ``(J, T, ...)``.
     """
 
-    rot_joints: np.ndarray
-    rot_steps: np.ndarray
-    rot_ref: np.ndarray
-    rot_ints: np.ndarray
-    tr_joints: np.ndarray
-    tr_steps: np.ndarray
-    tr_ints: np.ndarray
-    decoded_rotations: np.ndarray
-    decoded_translations: np.ndarray
+    _TIME_MAJOR = ("rot_ref", "rot_ints", "tr_ints", "decoded_rotations", "decoded_translations",
+                   "world_rotations", "world_positions")
+
+    def __init__(self, rot_joints, rot_steps, tr_joints, tr_steps, **joint_major):
+        self.rot_joints, self.rot_steps = rot_joints, rot_steps
+        self.tr_joints, self.tr_steps = tr_joints, tr_steps
+        for k, v in joint_major.items():
+            setattr(self, "jm_" + k, v)
+
+    def __getattr__(self, name):
+        if name in Quantized._TIME_MAJOR:
+            value = np.ascontiguousarray(np.swapaxes(getattr(self, "jm_" + name), 0, 1))
+            setattr(self, name, value)
+            return value
+        raise AttributeError(name)
 
 
 def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
@@ -59,41 +67,38 @@ def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
     return np.cumsum(idx)
 
 
-def log_continuous(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors of quaternions without taking the shorter of q and -q (angle in [0, 2π])."""
-    u = q[..., :3]
-    s = np.sqrt(np.einsum("...k,...k->...", u, u))
-    angle = 2.0 * np.arctan2(s, q[..., 3])
-    small = s < 1e-12
-    scale = np.where(small, 2.0 / np.where(np.abs(q[..., 3]) > 0, q[..., 3], 1.0), angle / np.where(small, 1.0, s))
-    return u * scale[..., None]
-
-
 def _sign_continuous_chunks(q: np.ndarray, chunk: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Signs continuous in time inside each chunk, with w >= 0 at every chunk's first frame."""
-    q = quat.continuous(q, axis=0)
-    first_w = q[starts][..., 3]  # (C, n)
-    flip = np.where(first_w < 0, -1.0, 1.0)[chunk]  # (T, n)
+    """Joint-major ``(n, T, 4)`` already continuous in time: flip whole chunks so that w >= 0 at
+    every chunk's first frame."""
+    first_w = q[:, starts, 3]  # (n, C)
+    flip = np.where(first_w < 0, -1.0, 1.0)[:, chunk]  # (n, T)
     return q * flip[..., None]
 
 
 def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints, rot_steps,
              tr_joints, tr_steps, chunk_starts) -> Quantized:
     """Quantize closed loop (module docstring). ``world_rot/world_pos`` are the original's FK;
-    ``rotations/translations`` its local tracks (constant tracks are copied from them)."""
+    ``rotations/translations`` its local tracks (tracks not coded keep their first frame).
+
+    Works on joint-major copies ``(J, T, ...)``: gathering a level's parents then moves
+    contiguous blocks (as in `kinematics.forward_kinematics`).
+    """
     frames, count = rotations.shape[:2]
     chunk = chunk_of_frames(chunk_starts, frames)
     rot_pos = np.full(count, -1)
     rot_pos[rot_joints] = np.arange(rot_joints.size)
     tr_pos = np.full(count, -1)
     tr_pos[tr_joints] = np.arange(tr_joints.size)
-    dec_rot = np.array(rotations, dtype=np.float64, copy=True)
-    dec_tr = np.array(translations, dtype=np.float64, copy=True)
+    W = np.ascontiguousarray(np.swapaxes(world_rot, 0, 1))
+    Pw = np.ascontiguousarray(np.swapaxes(world_pos, 0, 1))
+    # tracks that are not coded decode to their first frame's value on every frame
+    dec_rot = np.repeat(np.asarray(rotations[0], dtype=np.float64)[:, None], frames, axis=1)
+    dec_tr = np.repeat(np.asarray(translations[0], dtype=np.float64)[:, None], frames, axis=1)
     wr = np.empty_like(dec_rot)
     wp = np.empty_like(dec_tr)
-    rot_ref = np.zeros((chunk_starts.size, rot_joints.size, 3), dtype=np.int64)
-    rot_ints = np.zeros((frames, rot_joints.size, 3), dtype=np.int64)
-    tr_ints = np.zeros((frames, tr_joints.size, 3), dtype=np.int64)
+    rot_ref = np.zeros((rot_joints.size, chunk_starts.size, 3), dtype=np.int64)
+    rot_ints = np.zeros((rot_joints.size, frames, 3), dtype=np.int64)
+    tr_ints = np.zeros((tr_joints.size, frames, 3), dtype=np.int64)
     parents = skeleton.parents
     for level in skeleton.levels:
         par = parents[level]
@@ -102,46 +107,50 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
         if coded.size:
             cols = rot_pos[coded]
             if root:
-                target = world_rot[:, coded]
+                target = W[coded]
             else:
-                target = quat.mul(quat.conj(wr[:, parents[coded]]), world_rot[:, coded])
-            target = quat.continuous(target, axis=0)
-            steps = rot_steps[cols]
-            a = np.round(quat.log(target[chunk_starts]) / steps[:, None])  # (C, n, 3)
-            ref = quat.exp(a * steps[:, None])
-            rel = _sign_continuous_chunks(quat.mul(quat.conj(ref[chunk]), target), chunk, chunk_starts)
-            n = np.round(log_continuous(rel) / steps[:, None])
-            rot_ref[:, cols] = a
-            rot_ints[:, cols] = n
-            dec_rot[:, coded] = quat.mul(ref[chunk], quat.exp(n * steps[:, None]))
+                target = quat.mul(quat.conj(wr[parents[coded]]), W[coded])
+            target = quat.continuous(target, axis=1)
+            steps = rot_steps[cols][:, None, None]
+            first = target[:, chunk_starts]
+            first = np.where(first[..., 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
+            a = np.round(quat.to_mrp(first) / steps)  # (n, C, 3)
+            ref = quat.from_mrp(a * steps)[:, chunk]  # (n, T, 4)
+            rel = _sign_continuous_chunks(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
+            n = np.round(quat.to_mrp(rel) / steps)
+            rot_ref[cols] = a
+            rot_ints[cols] = n
+            dec_rot[coded] = quat.mul(ref, quat.from_mrp(n * steps))
         # world rotations of the whole level, from decoded local ones
         if root:
-            wr[:, level] = dec_rot[:, level]
+            wr[level] = dec_rot[level]
         else:
-            wr[:, level] = quat.mul(wr[:, par], dec_rot[:, level])
+            wr[level] = quat.mul(wr[par], dec_rot[level])
         tcoded = level[tr_pos[level] >= 0]
         if tcoded.size:
             cols = tr_pos[tcoded]
             if root:
-                target = world_pos[:, tcoded]
+                target = Pw[tcoded]
             else:
                 tp = parents[tcoded]
-                target = quat.rotate(quat.conj(wr[:, tp]), world_pos[:, tcoded] - wp[:, tp])
-            n = np.round(target / tr_steps[cols][:, None])
-            tr_ints[:, cols] = n
-            dec_tr[:, tcoded] = n * tr_steps[cols][:, None]
+                target = quat.rotate(quat.conj(wr[tp]), Pw[tcoded] - wp[tp])
+            tsteps = tr_steps[cols][:, None, None]
+            n = np.round(target / tsteps)
+            tr_ints[cols] = n
+            dec_tr[tcoded] = n * tsteps
         if root:
-            wp[:, level] = dec_tr[:, level]
+            wp[level] = dec_tr[level]
         else:
-            wp[:, level] = wp[:, par] + quat.rotate(wr[:, par], dec_tr[:, level])
-    return Quantized(rot_joints, rot_steps, rot_ref, rot_ints, tr_joints, tr_steps, tr_ints, dec_rot, dec_tr)
+            wp[level] = wp[par] + quat.rotate(wr[par], dec_tr[level])
+    return Quantized(rot_joints, rot_steps, tr_joints, tr_steps, rot_ref=rot_ref, rot_ints=rot_ints, tr_ints=tr_ints,
+                     decoded_rotations=dec_rot, decoded_translations=dec_tr, world_rotations=wr, world_positions=wp)
 
 
 def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts):
     """Decoded local rotations ``(T, R, 4)`` and translations ``(T, P, 3)`` of the coded tracks."""
     frames = rot_ints.shape[0]
     chunk = chunk_of_frames(chunk_starts, frames)
-    ref = quat.exp(rot_ref * rot_steps[:, None])
-    rot = quat.mul(ref[chunk], quat.exp(rot_ints * rot_steps[:, None]))
+    ref = quat.from_mrp(rot_ref * rot_steps[:, None])
+    rot = quat.mul(ref[chunk], quat.from_mrp(rot_ints * rot_steps[:, None]))
     tr = tr_ints * tr_steps[:, None]
     return rot, tr

@@ -81,18 +81,23 @@ def pose_error(clip, rotations: np.ndarray, translations: np.ndarray) -> PoseErr
 
 
 def matrix_columns(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` of unit quaternions ``(..., 4)``; column k is the image of axis k."""
+    """Rotation matrices of unit quaternions ``(..., 4)``, component-major: ``(3, 3, ...)`` with
+    ``m[r, k]`` the r-th coordinate of the image of axis k. Component-major keeps every entry a
+    contiguous array, which is what the shell metric reads."""
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    m = np.empty(q.shape[:-1] + (3, 3))
-    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    m[..., 0, 1] = 2 * (x * y - z * w)
-    m[..., 0, 2] = 2 * (x * z + y * w)
-    m[..., 1, 0] = 2 * (x * y + z * w)
-    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    m[..., 1, 2] = 2 * (y * z - x * w)
-    m[..., 2, 0] = 2 * (x * z - y * w)
-    m[..., 2, 1] = 2 * (y * z + x * w)
-    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    m = np.empty((3, 3) + q.shape[:-1])
+    m[0, 0] = 1 - 2 * (yy + zz)
+    m[0, 1] = 2 * (xy - wz)
+    m[0, 2] = 2 * (xz + wy)
+    m[1, 0] = 2 * (xy + wz)
+    m[1, 1] = 1 - 2 * (xx + zz)
+    m[1, 2] = 2 * (yz - wx)
+    m[2, 0] = 2 * (xz - wy)
+    m[2, 1] = 2 * (yz + wx)
+    m[2, 2] = 1 - 2 * (xx + yy)
     return m
 
 
@@ -109,7 +114,16 @@ def shell_errors(skeleton: Skeleton, rot_a, tr_a, rot_b, tr_b, shell: float) -> 
 
 
 def shell_from_world(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
-    """`shell_errors` from world rotations and positions already computed."""
-    cols = (matrix_columns(wra) - matrix_columns(wrb)) * shell  # (T, J, 3 rows, 3 axes)
-    diff = cols + (wpa - wpb)[..., :, None]
-    return np.sqrt(np.einsum("tjrk,tjrk->tjk", diff, diff).max(axis=-1))
+    """`shell_errors` from world rotations and positions already computed; ``wra`` may be given
+    as its `matrix_columns` already (the encoder checks many candidates against one original)."""
+    ma = wra if wra.ndim == wpa.ndim + 1 else matrix_columns(wra)
+    mb = matrix_columns(wrb)
+    dp = wpa - wpb
+    worst = None
+    for k in range(3):  # the vertex on axis k
+        sq = None
+        for r in range(3):
+            d = (ma[r, k] - mb[r, k]) * shell + dp[..., r]
+            sq = d * d if sq is None else sq + d * d
+        worst = sq if worst is None else np.maximum(worst, sq)
+    return np.sqrt(worst)

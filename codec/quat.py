@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["mul", "conj", "rotate", "normalize", "continuous", "log", "exp", "identity", "angle", "from_euler"]
+__all__ = ["mul", "conj", "rotate", "normalize", "continuous", "log", "exp", "identity", "angle", "from_euler", "to_mrp", "from_mrp"]
 
 
 def identity(shape: tuple[int, ...]) -> np.ndarray:
@@ -123,4 +123,26 @@ def from_euler(angles: np.ndarray, axes: str, degrees: bool = True) -> np.ndarra
         e[..., "xyz".index(axes[k].lower())] = s[..., k]
         e[..., 3] = c[..., k]
         out = e if out is None else mul(out, e)
+    return out
+
+
+def to_mrp(q: np.ndarray) -> np.ndarray:
+    """Modified Rodrigues parameters ``xyz / (1 + w)`` (= axis * tan(angle / 4)), ``(..., 3)``.
+
+    Defined for every rotation short of a full turn from the identity along q's sign, which is
+    why the lattice takes it of sign-continuous quaternions relative to a chunk reference.
+    """
+    return q[..., :3] / (1.0 + q[..., 3:4])
+
+
+def from_mrp(p: np.ndarray) -> np.ndarray:
+    """Unit quaternions of modified Rodrigues parameters: ``(2 p, 1 - |p|²) / (1 + |p|²)``.
+
+    Rational: no trigonometry and no square root, which makes decoding cheap.
+    """
+    sq = np.einsum("...k,...k->...", p, p)[..., None]
+    inv = 1.0 / (1.0 + sq)
+    out = np.empty(p.shape[:-1] + (4,))
+    out[..., :3] = (2.0 * inv) * p
+    out[..., 3:] = (1.0 - sq) * inv
     return out

@@ -46,6 +46,8 @@ def join(key_stream: np.ndarray, resid: np.ndarray, keys: np.ndarray, length: in
     if keys.size > 1:
         steps = np.cumsum(key_stream[1:], axis=0)  # v_i - v_{i-1}
         v[1:] = key_stream[0] + np.cumsum(steps, axis=0)
+    if keys.size == length:  # every frame a key: nothing to predict
+        return v
     out = np.empty((length,) + key_stream.shape[1:], dtype=np.int64)
     out[keys] = v
     others = np.setdiff1d(np.arange(length), keys)

@@ -41,12 +41,15 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "EncodedClip", "encode_clip", "write
 FORMAT_NAME = "mocodec"
 FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
 SUFFIX = ".mch5"
-ZSTD_LEVEL = 19
+# zstd levels 9 to 22 give sizes within 0.5 % of each other on our streams, and level 9 is 20
+# times faster than 19 (docs/performance.md); ranking keyframe layouts uses level 3.
+ZSTD_LEVEL = 9
+RANK_LEVEL = 3
 WRITER = "mocodec 0.1.0"
 
 
-def _compress(data: bytes) -> bytes:
-    return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=False, write_dict_id=False).compress(data)
+def _compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
+    return zstandard.ZstdCompressor(level=level, write_checksum=False, write_dict_id=False).compress(data)
 
 
 @dataclass
@@ -67,26 +70,38 @@ class EncodedClip:
 
 def _plan_size(plan: Plan) -> int:
     frames = int(plan.lattice.rot_ints.shape[0])
-    return sum(len(_compress(pack_chunk(L, k, ref, ks, rs))) for _, L, k, ref, ks, rs in chunk_streams(plan, frames))
+    return sum(len(_compress(pack_chunk(L, k, ref, ks, rs), RANK_LEVEL)) for _, L, k, ref, ks, rs in chunk_streams(plan, frames))
 
 
-# Arrays of the metadata stored as little-endian float64 after the JSON, not as JSON text:
-# numbers like 2.2839899999999999 take 8 bytes, not 19 characters.
+# Numeric arrays of the metadata, each stored the way that compresses smaller: as JSON numbers
+# (BVH offsets like 93.9241 print short) or as little-endian float64 after the JSON (ASF offsets
+# like 2.2839899999999999 take 8 bytes, not 19 characters). Both are exact.
 BINARY_ARRAYS = (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
                  (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"))
+_ARRAY_WIDTH = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3}
+# steps are float32 values (the encoder picks them so), stored in 4 bytes
+_ARRAY_DTYPE = {"rotation_steps": "<f4", "translation_steps": "<f4"}
 
 
 def pack_meta(meta: dict) -> bytes:
-    """Metadata frame: u32 JSON length, JSON, then the float64 arrays of BINARY_ARRAYS in order."""
+    """Metadata frame: u32 JSON length, JSON, then the arrays stored in binary, in BINARY_ARRAYS order."""
     meta = copy.deepcopy(meta)
     blobs = []
     for outer, key in BINARY_ARRAYS:
         holder = meta[outer] if outer else meta
-        arr = np.asarray(holder[key], dtype="<f8")
-        if key != "rotation_steps" and key != "translation_steps":
-            arr = arr.reshape(-1, 4 if key == "constant_rotations" else 3)
-        holder[key] = {"shape": list(arr.shape)}
-        blobs.append(arr.tobytes())
+        dtype = _ARRAY_DTYPE.get(key, "<f8")
+        arr = np.asarray(holder[key], dtype=np.float64)
+        if key in _ARRAY_WIDTH:
+            arr = arr.reshape(-1, _ARRAY_WIDTH[key])
+        if dtype == "<f4" and not np.array_equal(arr.astype("<f4").astype(np.float64), arr):
+            dtype = "<f8"  # not float32 values: keep them exact
+        arr = arr.astype(dtype)
+        text = json.dumps(arr.astype(np.float64).tolist(), separators=(",", ":")).encode()
+        if len(_compress(text)) < len(_compress(arr.tobytes())):  # whichever compresses smaller
+            holder[key] = arr.tolist()
+        else:
+            holder[key] = {"shape": list(arr.shape), "dtype": "f4" if dtype == "<f4" else "f8"}
+            blobs.append(arr.tobytes())
     text = json.dumps(meta, separators=(",", ":")).encode()
     return len(text).to_bytes(4, "little") + text + b"".join(blobs)
 
@@ -98,11 +113,14 @@ def unpack_meta(data: bytes, what: str) -> dict:
         pos = 4 + n
         for outer, key in BINARY_ARRAYS:
             holder = meta[outer] if outer else meta
+            if not isinstance(holder[key], dict):
+                continue  # stored as JSON numbers
             shape = tuple(holder[key]["shape"])
+            dtype = {"f8": "<f8", "f4": "<f4"}[holder[key].get("dtype", "f8")]
             count = int(np.prod(shape)) if shape else 1
-            arr = np.frombuffer(data, dtype="<f8", count=count, offset=pos).reshape(shape)
-            pos += 8 * count
-            holder[key] = arr.tolist()
+            arr = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape)
+            pos += arr.itemsize * count
+            holder[key] = arr.astype(np.float64).tolist()
     except (ValueError, KeyError, TypeError) as e:
         raise FormatError(f"{what}: malformed metadata ({e})") from None
     if pos != len(data):
@@ -160,14 +178,13 @@ def encode_clip(clip: Clip, settings: EncoderSettings | None = None, source: dic
     if source:
         config["source"] = source
     enc = EncodedClip(clip.name, frames, firsts, config, meta, raw_bytes=clip.frame_count * clip.joint_count * 7 * 4)
-    # decode what is about to be written and check it
+    # decode what is about to be written: it must be the motion whose error the plan measured
+    # on every joint and frame (and found within the bound)
     back = _decode_frames(frames, np.array(firsts + [clip.frame_count], dtype=np.uint64), "(encoder check)")
-    sk = clip.skeleton
-    wa = forward_kinematics(sk, clip.rotations, clip.translations)
-    wb = forward_kinematics(sk, back.rotations, back.translations)
-    worst = float(shell_from_world(wa[0], wa[1], wb[0], wb[1], settings.shell_mm / clip.unit.mm).max()) * clip.unit.mm
-    if worst > settings.max_error_mm:
-        raise AssertionError(f"internal: encoded bytes decode to {worst} mm > bound")  # never written
+    rot, tr = plan.decoded
+    same_rot = np.abs(np.abs(np.einsum("tjk,tjk->tj", back.rotations, rot)) - 1.0).max() <= 1e-12
+    if not same_rot or np.abs(back.translations - tr).max() > 1e-9 * max(1.0, np.abs(tr).max()):
+        raise AssertionError("internal: the encoded bytes do not decode to the checked motion")  # never written
     return enc
 
 
@@ -278,9 +295,13 @@ class _ClipDecoder:
             raise FormatError(f"{what}: chunk_starts must start at 0 and increase below frame_count")
         self.meta = meta
         self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
+        self._zero = np.zeros(1, dtype=np.int64)
+        self._uncoded_r = np.setdiff1d(np.arange(J), self.rot_joints)
+        self._uncoded_t = np.setdiff1d(np.arange(J), self.tr_joints)
 
-    def chunk(self, payload: bytes, c: int, what: str):
-        """Local rotations (L, J, 4) and translations (L, J, 3) of chunk c."""
+    def chunk(self, payload: bytes, c: int, what: str, out=None):
+        """Local rotations (L, J, 4) and translations (L, J, 3) of chunk c, written into
+        ``out = (rotations, translations)`` when given (the whole-clip decoder's slices)."""
         try:
             L, keys, refs, ks, rs = unpack_chunk(payload)
         except CorruptDataError as e:
@@ -294,19 +315,36 @@ class _ClipDecoder:
         ints = join(ks, rs, keys, L)
         rot_i = ints[:, : 3 * R].reshape(L, R, 3)
         tr_i = ints[:, 3 * R :].reshape(L, P, 3)
-        rot, tr = dequantize(self.rot_steps, refs.reshape(1, R, 3), rot_i, self.tr_steps, tr_i, np.zeros(1, dtype=np.int64))
-        out_r = np.empty((L,) + self.const_rot.shape)
-        out_r[:] = self.const_rot
-        out_t = np.empty((L,) + self.const_tr.shape)
-        out_t[:] = self.const_tr
-        out_r[:, self.rot_joints] = rot
+        rot, tr = dequantize(self.rot_steps, refs.reshape(1, R, 3), rot_i, self.tr_steps, tr_i, self._zero)
+        if out is None:
+            out = (np.empty((L,) + self.const_rot.shape), np.empty((L,) + self.const_tr.shape))
+        out_r, out_t = out
+        if self.rot_joints.size == self.const_rot.shape[0]:
+            out_r[:] = rot
+        else:
+            out_r[:, self._uncoded_r] = self.const_rot[self._uncoded_r]
+            out_r[:, self.rot_joints] = rot
+        out_t[:, self._uncoded_t] = self.const_tr[self._uncoded_t]
         out_t[:, self.tr_joints] = tr
         return out_r, out_t
 
-    def clip(self, rotations, translations, name: str) -> Clip:
+    def clip(self, rotations, translations, name: str, first: int = 0) -> Clip:
+        """The decoded frames ``first:first + len(rotations)`` as a clip. Chunks are
+        sign-continuous inside; whole chunks are flipped to continue their predecessor, so the
+        Clip invariant holds without re-checking."""
+        count = rotations.shape[0]
+        bounds = self.starts[(self.starts > first) & (self.starts < first + count)] - first
+        if bounds.size:
+            dots = np.einsum("cjk,cjk->cj", rotations[bounds - 1], rotations[bounds])
+            flips = np.cumsum(dots < 0, axis=0) % 2 == 1  # (pieces - 1, J)
+            if flips.any():
+                sign = np.ones((bounds.size + 1, rotations.shape[1]))
+                sign[1:][flips] = -1.0
+                piece = np.repeat(np.arange(bounds.size + 1), np.diff(np.concatenate([[0], bounds, [count]])))
+                rotations *= sign[piece][..., None]
         u = self.meta["unit"]
-        return Clip(self.skeleton, rotations, translations, float(self.meta["frame_time"]),
-                    unit=Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
+        return Clip._trusted(self.skeleton, rotations, translations, float(self.meta["frame_time"]),
+                             Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
 
 
 def _verified(frame: bytes, crc: int, what: str) -> bytes:
@@ -320,11 +358,10 @@ def _decode_frames(frames: list[bytes], firsts: np.ndarray, what: str) -> Clip:
     dec = _ClipDecoder(meta, what)
     rot = np.empty((dec.frames, dec.skeleton.joint_count, 4))
     tr = np.empty((dec.frames, dec.skeleton.joint_count, 3))
+    bounds = np.append(dec.starts, dec.frames)
     for c, fr in enumerate(frames[1:]):
-        a = int(dec.starts[c])
-        r, t = dec.chunk(_decompress(fr, what), c, what)
-        rot[a : a + r.shape[0]] = r
-        tr[a : a + r.shape[0]] = t
+        a, b = int(bounds[c]), int(bounds[c + 1])
+        dec.chunk(_decompress(fr, what), c, what, (rot[a:b], tr[a:b]))
     return dec.clip(rot, tr, meta.get("name", ""))
 
 
@@ -367,6 +404,7 @@ class Archive:
             self._file.close()
             raise
         self._decoders: dict[str, _ClipDecoder] = {}
+        self._datasets: dict = {}
         self._cache: OrderedDict = OrderedDict()
 
     def __enter__(self):
@@ -379,6 +417,9 @@ class Archive:
         self._file.close()
 
     def _dataset(self, name: str):
+        hit = self._datasets.get(name)
+        if hit is not None:
+            return hit
         if name not in self.names:
             raise InvalidParameterError(f"{self.path}: no clip named {name!r}; it holds {', '.join(self.names[:10])}")
         ds = self._file["clips"][name]
@@ -389,13 +430,14 @@ class Archive:
             raise FormatError(f"{self.path}: clip {name!r} has a malformed index")
         if int(index[-1, 0] + index[-1, 1]) > ds.shape[0]:
             raise CorruptDataError(f"{self.path}: clip {name!r} is truncated (its index points past its data)")
-        return ds, index
+        self._datasets[name] = (ds, index, ds.shape[0])
+        return self._datasets[name]
 
     def _frame(self, name: str, row: int) -> bytes:
-        ds, index = self._dataset(name)
+        ds, index, size = self._dataset(name)
         off, length, crc, _ = (int(x) for x in index[row])
         what = f"{self.path}: clip {name!r}" + (" metadata" if row == 0 else f", chunk {row - 1}")
-        if off + length > ds.shape[0]:
+        if off + length > size:
             raise CorruptDataError(f"{what}: the frame lies past the end of the data (truncated file?)")
         return _decompress(_verified(ds[off : off + length].tobytes(), crc, what), what)
 
@@ -405,14 +447,14 @@ class Archive:
             what = f"{self.path}: clip {name!r}"
             meta = unpack_meta(self._frame(name, 0), what)
             dec = _ClipDecoder(_check_meta(meta, what), what)
-            _, index = self._dataset(name)
+            _, index, _ = self._dataset(name)
             if index.shape[0] != dec.starts.size + 1:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.starts.size}")
             self._decoders[name] = dec
         return dec
 
     def info(self, name: str) -> dict:
-        ds, index = self._dataset(name)
+        ds, index, _ = self._dataset(name)
         dec = self.decoder(name)
         meta = dict(dec.meta)
         meta.pop("skeleton")
@@ -455,11 +497,14 @@ class Archive:
             lo, hi = int(starts[c]), int(starts[c + 1])
             if lo >= b:
                 break
-            r, t = dec.chunk(self._frame(name, c + 1), c, what)
             x, y = max(a, lo), min(b, hi)
-            rot[x - a : y - a] = r[x - lo : y - lo]
-            tr[x - a : y - a] = t[x - lo : y - lo]
-        return dec.clip(rot, tr, name)
+            whole = x == lo and y == hi  # decode straight into the output
+            out = (rot[x - a : y - a], tr[x - a : y - a]) if whole else None
+            r, t = dec.chunk(self._frame(name, c + 1), c, what, out)
+            if not whole:
+                rot[x - a : y - a] = r[x - lo : y - lo]
+                tr[x - a : y - a] = t[x - lo : y - lo]
+        return dec.clip(rot, tr, name, first=a)
 
     def pose(self, name: str, time: float):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds, interpolated

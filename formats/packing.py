@@ -2,11 +2,11 @@
 
 Layout of one chunk before zstd (all integers little-endian):
 
-    u32 length L, u32 key count K, u32 residual count N, u32 columns C, u32 refs R3
-    K-1 key gaps            zigzag varint (LEB128), chunk-relative key k_i - k_{i-1}
-    R3 reference integers   zigzag varint
-    K*C key-stream values   planes (below)
-    N*C residual values     planes
+    u32 length L, u32 key count K, u32 residual count N, u32 columns C, u32 refs A
+    key gaps                planes of (K - 1) x 1: chunk-relative k_i - k_{i-1}
+    reference integers      planes of 1 x A
+    key-stream values       planes of K x C (below)
+    residual values         planes of N x C (absent when N = 0)
 
 "Planes": the values are zigzagged (0, -1, 1, -2, ... -> 0, 1, 2, 3, ...), laid out column by
 column (all of column 0 in time order, then column 1, ...), and split into byte planes: one byte
@@ -37,40 +37,6 @@ def zigzag(v: np.ndarray) -> np.ndarray:
 def unzigzag(u: np.ndarray) -> np.ndarray:
     u = u.astype(np.uint64)
     return ((u >> np.uint64(1)).astype(np.int64)) ^ (-(u & np.uint64(1)).astype(np.int64))
-
-
-def _varints(values: np.ndarray) -> bytes:
-    out = bytearray()
-    for x in zigzag(np.asarray(values).reshape(-1)).tolist():
-        while True:
-            b = x & 0x7F
-            x >>= 7
-            if x:
-                out.append(b | 0x80)
-            else:
-                out.append(b)
-                break
-    return bytes(out)
-
-
-def _read_varints(buf: memoryview, pos: int, count: int) -> tuple[np.ndarray, int]:
-    out = np.empty(count, dtype=np.uint64)
-    for i in range(count):
-        x = 0
-        shift = 0
-        while True:
-            if pos >= len(buf):
-                raise CorruptDataError("chunk payload ends inside a number")
-            b = buf[pos]
-            pos += 1
-            x |= (b & 0x7F) << shift
-            if not b & 0x80:
-                break
-            shift += 7
-            if shift > 63:
-                raise CorruptDataError("chunk payload holds an over-long number")
-        out[i] = x
-    return unzigzag(out), pos
 
 
 def _planes(values: np.ndarray) -> bytes:
@@ -105,8 +71,8 @@ def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.n
     cols = key_stream.shape[1]
     parts = [
         _HEADER.pack(length, keys.size, resid.shape[0], cols, refs.size),
-        _varints(np.diff(keys)),
-        _varints(refs),
+        _planes(np.diff(keys).reshape(-1, 1)),
+        _planes(np.asarray(refs).reshape(1, -1)),
         _planes(key_stream),
         _planes(resid) if resid.size else b"",
     ]
@@ -123,11 +89,13 @@ def unpack_chunk(data: bytes):
     if nkeys < 1 or nkeys > length or nres > length - nkeys or (nres not in (0, length - nkeys)):
         raise CorruptDataError("chunk header counts are inconsistent")
     pos = _HEADER.size
-    gaps, pos = _read_varints(buf, pos, nkeys - 1)
-    keys = np.concatenate([[0], np.cumsum(gaps)]).astype(np.int64)
+    gaps, pos = _read_planes(buf, pos, nkeys - 1, 1)
+    keys = np.zeros(nkeys, dtype=np.int64)
+    np.cumsum(gaps[:, 0], out=keys[1:])
     if (gaps <= 0).any() or keys[-1] != length - 1:
         raise CorruptDataError("chunk keyframes are not increasing from its first to its last frame")
-    refs, pos = _read_varints(buf, pos, nref)
+    refs, pos = _read_planes(buf, pos, 1, nref)
+    refs = refs.reshape(-1)
     ks, pos = _read_planes(buf, pos, nkeys, cols)
     rs, pos = _read_planes(buf, pos, nres, cols) if nres else (np.zeros((0, cols), dtype=np.int64), pos)
     if pos != len(buf):

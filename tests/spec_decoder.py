@@ -22,21 +22,6 @@ def _text(v):
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
-def _varints(buf, pos, count):
-    out = []
-    for _ in range(count):
-        x = shift = 0
-        while True:
-            b = buf[pos]
-            pos += 1
-            x |= (b & 0x7F) << shift
-            shift += 7
-            if not b & 0x80:
-                break
-        out.append((x >> 1) ^ -(x & 1))
-    return out, pos
-
-
 def _planes(buf, pos, rows, cols):
     width = buf[pos]
     pos += 1
@@ -76,10 +61,9 @@ def _spline(x, y, t):
 
 
 def _E(u, sigma):
-    v = np.asarray(u, dtype=np.float64) * sigma
-    theta = np.sqrt(v[..., 0] ** 2 + v[..., 1] ** 2 + v[..., 2] ** 2)
-    k = np.where(theta < 1e-8, 0.5 - theta**2 / 48, np.sin(theta / 2) / np.where(theta < 1e-8, 1.0, theta))
-    return np.concatenate([v * k[..., None], np.cos(theta / 2)[..., None]], axis=-1)
+    p = np.asarray(u, dtype=np.float64) * sigma
+    sq = (p[..., 0] ** 2 + p[..., 1] ** 2 + p[..., 2] ** 2)[..., None]
+    return np.concatenate([2 * p / (1 + sq), (1 - sq) / (1 + sq)], axis=-1)
 
 
 def _hamilton(a, b):
@@ -106,10 +90,16 @@ def _metadata(data):
     for outer, key in (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
                        (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations")):
         holder = meta[outer] if outer else meta
+        if not isinstance(holder[key], dict):  # stored as JSON numbers
+            width = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3}
+            arr = np.asarray(holder[key], dtype=np.float64)
+            holder[key] = arr.reshape(-1, width[key]) if key in width else arr
+            continue
         shape = tuple(holder[key]["shape"])
+        dtype = "<f4" if holder[key].get("dtype") == "f4" else "<f8"
         count = int(np.prod(shape))
-        holder[key] = np.frombuffer(data, dtype="<f8", count=count, offset=pos).reshape(shape)
-        pos += 8 * count
+        holder[key] = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape).astype(np.float64)
+        pos += np.dtype(dtype).itemsize * count
     if pos != len(data):
         raise SpecError("metadata length")
     return meta
@@ -143,9 +133,9 @@ def decode_file(path) -> dict:
                 buf = _frame(ds, c + 1)
                 L, K, N, C, A = struct.unpack_from("<5I", buf, 0)
                 pos = 20
-                gaps, pos = _varints(buf, pos, K - 1)
-                keys = np.concatenate([[0], np.cumsum(gaps)]).astype(np.int64)
-                refs, pos = _varints(buf, pos, A)
+                gaps, pos = _planes(buf, pos, K - 1, 1)
+                keys = np.concatenate([[0], np.cumsum(gaps[:, 0])]).astype(np.int64)
+                refs, pos = _planes(buf, pos, 1, A)
                 d, pos = _planes(buf, pos, K, C)
                 r, pos = _planes(buf, pos, N, C) if N else (None, pos)
                 if pos != len(buf) or L != starts[c + 1] - starts[c] or C != 3 * R + 3 * P:
@@ -163,7 +153,7 @@ def decode_file(path) -> dict:
                         pred = np.floor(_spline(list(xs), list(v[:, col].astype(np.float64)), ts) + 0.5).astype(np.int64)
                         n[others, col] = pred + (r[:, col] if N else 0)
                 a = starts[c]
-                refs = np.array(refs).reshape(R, 3)
+                refs = refs.reshape(R, 3)
                 for i, j in enumerate(rj):
                     sigma = meta["rotation_steps"][i]
                     rho = _E(refs[i], sigma)

@@ -1,0 +1,162 @@
+"""The codec's figures (issue 4; docs/performance.md), measured side by side with ACL.
+
+    python benchmarks/bench_codec.py sizes      # bytes at the default bound vs ACL, all dev clips
+    python benchmarks/bench_codec.py access     # chunked vs unchunked size, container overhead
+    python benchmarks/bench_codec.py speed      # encode / decode frames per second, pose latency, memory
+
+Prints measured figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import tempfile
+import time
+import tracemalloc
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from _common import DATA, best_time
+from mocodec.codec.encoder import EncoderSettings
+from mocodec.codec.metrics import shell_errors
+from mocodec.formats.acclaim import read_amc
+from mocodec.formats.container import Archive, encode_clip, write_archive
+from mocodec.formats.load import load_clip
+
+ANCHORS = DATA.parent / "anchors"
+
+
+def acl_rows():
+    with open(ANCHORS / "acl_2.1_default.csv") as f:
+        return {r["clip"]: r for r in csv.DictReader(f)}
+
+
+def _source(key: str) -> Path:
+    group, name = key.split("/", 1)
+    return DATA / "hdm05/amc" / f"{name}.amc" if group == "hdm05" else DATA / "bandai_namco" / f"{name}.bvh"
+
+
+def _encode_one(args):
+    key, settings = args
+    clip = load_clip(_source(key))
+    t = time.perf_counter()
+    enc = encode_clip(clip, settings)
+    seconds = time.perf_counter() - t
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "c.mch5"
+        write_archive(path, [enc])
+        file_bytes = path.stat().st_size
+        with Archive(path) as a:
+            back = a.decode(a.names[0])
+    err = shell_errors(clip.skeleton, clip.rotations, clip.translations, back.rotations, back.translations,
+                       settings.shell_mm / clip.unit.mm) * clip.unit.mm
+    over = int((err > settings.max_error_mm).sum())
+    meta_bytes = len(enc.frames[0])
+    return key, enc.size, enc.size - meta_bytes, file_bytes, float(err.max()), over, seconds, clip.frame_count, enc.meta["keyframe_count"]
+
+
+def sizes(settings=EncoderSettings(), jobs=2):
+    acl = acl_rows()
+    keys = sorted(acl)
+    with ProcessPoolExecutor(jobs) as pool:
+        results = list(pool.map(_encode_one, [(k, settings) for k in keys]))
+    totals = {}
+    for key, payload, motion, file_bytes, worst, over, seconds, frames, nkeys in results:
+        g = key.split("/")[0]
+        t = totals.setdefault(g, dict(clips=0, acl=0, payload=0, motion=0, file=0, over=0, worst=0.0, acl_over=0, acl_worst=0.0))
+        a = acl[key]
+        t["clips"] += 1
+        t["acl"] += int(a["acl_compressed_bytes"])
+        t["payload"] += payload
+        t["motion"] += motion
+        t["file"] += file_bytes
+        t["over"] += over
+        t["worst"] = max(t["worst"], worst)
+        t["acl_worst"] = max(t["acl_worst"], float(a["acl_max_error_cm"]) * 10)
+        t["acl_over"] += float(a["acl_max_error_cm"]) * 10 > settings.max_error_mm
+    print(f"bound {settings.max_error_mm} mm on a {settings.shell_mm:g} mm shell, every joint and frame")
+    print(f"{'set':8} {'clips':>5} {'ACL bytes':>10} {'ours file':>10} {'ours data':>10} {'file/ACL':>9} {'data/ACL':>9} "
+          f"{'our worst mm':>12} {'bone-frames over':>16} {'ACL worst mm':>12} {'ACL clips over':>14}")
+    for g, t in totals.items():
+        print(f"{g:8} {t['clips']:>5} {t['acl']:>10,} {t['file']:>10,} {t['payload']:>10,} {t['file'] / t['acl']:>9.3f} "
+              f"{t['payload'] / t['acl']:>9.3f} {t['worst']:>12.4f} {t['over']:>16} {t['acl_worst']:>12.4f} {t['acl_over']:>14}")
+    return totals
+
+
+def access():
+    acl = acl_rows()
+    keys = sorted(k for k in acl if k.startswith("hdm05"))[:20] + sorted(k for k in acl if k.startswith("bandai"))[:20]
+    for chunk in (32, 64, 128, 256):
+        with ProcessPoolExecutor(2) as pool:
+            chunked = sum(r[1] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=chunk)) for k in keys]))
+            whole = sum(r[1] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=10**9)) for k in keys]))
+        print(f"chunks of {chunk:>3} frames: {chunked:,} bytes vs one chunk per clip {whole:,} bytes: +{100 * (chunked / whole - 1):.1f} % "
+              f"({len(keys)} clips)")
+    # container overhead: one 301-frame clip, then an archive of 100 clips
+    clip = load_clip(DATA / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc")
+    enc = encode_clip(clip)
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "one.mch5"
+        write_archive(p, [enc])
+        size = p.stat().st_size
+        print(f"one {clip.frame_count}-frame clip: file {size:,} bytes, data {enc.size:,}, HDF5 structure and attributes "
+              f"{size - enc.size:,} ({100 * (size - enc.size) / size:.1f} %)")
+        files = sorted((DATA / "hdm05/amc").glob("*.amc")) + sorted((DATA / "bandai_namco").glob("*.bvh"))
+        encs = [encode_clip(load_clip(f)) for f in files[:100]]
+        p = Path(d) / "many.mch5"
+        write_archive(p, encs)
+        size = p.stat().st_size
+        data = sum(e.size for e in encs)
+        print(f"archive of {len(encs)} clips: file {size:,} bytes, data {data:,}, HDF5 structure and attributes "
+              f"{size - data:,} ({100 * (size - data) / size:.2f} %)")
+
+
+def speed():
+    src = read_amc(DATA / "cmu_asfamc/usc_csci520_starter/135_06-martialArts.amc")
+    reps = -(-10_000 // src.frame_count)
+    long = src.with_motion(np.tile(src.rotations, (reps, 1, 1))[:10_000], np.tile(src.translations, (reps, 1, 1))[:10_000])
+    for clip in (src, long):
+        t = best_time(lambda: encode_clip(clip), 1)
+        print(f"encode {clip.frame_count} frames x {clip.joint_count} joints at the default bound: {t:.2f} s, "
+              f"{clip.frame_count / t:,.0f} frames/s ({clip.frame_count * clip.joint_count * 40 / t / 2**20:.1f} MiB/s "
+              f"of ACL's 40-byte bone-frames)")
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "long.mch5"
+        write_archive(p, [encode_clip(long)])
+        with Archive(p) as a:
+            name = a.names[0]
+            a.decode(name)
+            t = best_time(lambda: a.decode(name), 5)
+            print(f"decode the whole {long.frame_count}-frame clip: {t * 1000:.1f} ms, {long.frame_count / t:,.0f} frames/s")
+            tracemalloc.start()
+            clip = a.decode(name)
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            arrays = clip.rotations.nbytes + clip.translations.nbytes
+            print(f"decode peak memory {peak / 2**20:.1f} MiB for {arrays / 2**20:.1f} MiB of decoded arrays ({peak / arrays:.2f} x)")
+        rng = np.random.default_rng(0)
+        times = rng.uniform(0, (long.frame_count - 1) / long.fps, 2000)
+        with Archive(p) as a:
+            name = a.names[0]
+            t0 = time.perf_counter()
+            for x in times[:200]:
+                a.pose(name, x)
+            cold = (time.perf_counter() - t0) / 200
+            for x in times:  # warm: every chunk decoded once already
+                a.pose(name, x)
+            t0 = time.perf_counter()
+            for x in times:
+                a.pose(name, x)
+            warm = (time.perf_counter() - t0) / times.size
+        print(f"one pose at a random time from an open file: {warm * 1e6:.1f} us warm (chunk cached), "
+              f"{cold * 1e6:.0f} us for the first 200 (chunks decoded on first touch)")
+
+
+if __name__ == "__main__":
+    what = sys.argv[1:] or ["sizes", "access", "speed"]
+    for w in what:
+        {"sizes": sizes, "access": access, "speed": speed}[w]()
