@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..codec.errors import MocodecError
 from ..formats.load import load_clip
-from . import codec_cmd, keyframes_cmd
+from . import codec_cmd, keyframes_cmd, report
 from .info import clip_info, format_clip_info
 
 __all__ = ["main", "build_parser"]
@@ -62,7 +62,7 @@ def example_path() -> Path:
 def cmd_demo(args) -> int:
     import tempfile
 
-    from ..codec.metrics import pose_error
+    from ..formats.bvh import write_bvh
     from ..formats.container import Archive, encode_clip, write_archive
 
     path = example_path()
@@ -71,20 +71,23 @@ def cmd_demo(args) -> int:
     print(format_clip_info(clip_info(clip, path=path.name)))
     out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="mocodec-demo-"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    enc = encode_clip(clip)
+    # the main job: encode at the default bound, decode, write both
     mch5 = out_dir / "09_06-run.mch5"
-    write_archive(mch5, [enc])
+    write_archive(mch5, [encode_clip(clip)])
     with Archive(mch5) as arc:
-        back = arc.decode(arc.names[0])
-    from ..formats.bvh import write_bvh
-
-    write_bvh(back, out_dir / "09_06-run.decoded.bvh")
-    err = pose_error(clip, back.rotations, back.translations)
-    print(f"encoded: {enc.size:,} bytes ({mch5.stat().st_size:,} on disk), ratio {enc.raw_bytes / enc.size:.1f}:1 against "
-          f"raw float32, {path.stat().st_size / enc.size:.1f}:1 against the AMC file; {enc.meta['keyframe_count']} keyframes")
-    print(f"worst shell error {enc.meta['max_error_mm']:.4f} mm (bound 0.1 mm, ACL's metric) at {enc.meta['worst_joint']}, "
-          f"frame {enc.meta['worst_frame']}; worst joint position error {err.max_mm:.4f} mm")
-    print(f"wrote {mch5} and {out_dir / '09_06-run.decoded.bvh'}")
+        write_bvh(arc.decode(arc.names[0]), out_dir / "09_06-run.decoded.bvh")
+    print(f"\nwrote {mch5} ({mch5.stat().st_size:,} bytes) and {out_dir / '09_06-run.decoded.bvh'}")
+    # and what it costs: one report row at the default bound, the curve over four bounds
+    bounds = [0.01, 0.1, 1.0, 10.0]
+    grid = report.settings_grid(bounds, [None], [report.DEFAULT_METHOD])
+    rows = report.measure_clip((path, {}, grid, report._acl_table(report.find_anchors())))["rows"]
+    print("\n" + report.format_rows([r for r in rows if r["max_error_mm"] == 0.1]))
+    try:
+        plot = out_dir / "rate_distortion.png"
+        report.plot_report(rows, plot)
+        print(f"\nrate-distortion curve over bounds {', '.join(f'{b:g}' for b in bounds)} mm: {plot}")
+    except MocodecError as e:  # matplotlib missing: say how to get the picture
+        print(f"\n(no plot: {e})")
     return 0
 
 
@@ -104,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=cmd_info)
     keyframes_cmd.add_parsers(sub, add_input_options)
     codec_cmd.add_parsers(sub, add_input_options)
+    report.add_parser(sub, add_input_options)
     p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",
                        description="Run the main job on the example clip bundled with mocodec (CMU 09_06, a run).")
     p.add_argument("--out", metavar="DIR", default=None, help="where to write the results (default: a new temporary folder)")

@@ -1,0 +1,349 @@
+"""`mocodec report`: reconstruction error against compression ratio, with baselines, on real clips.
+
+For every clip and every setting: encode, decode, measure. Sizes against raw float32 (7 floats
+per joint per frame), ACL's 10-float basis, the source file, and the source file compressed
+with gzip -9, xz -9 and zstd -19; ACL 2.1's own bytes and error where ``../shared/anchors`` has
+the clip. Errors: world joint positions (max, RMS), ACL's shell metric (max, 99th percentile,
+fraction of bone-frames over the bound), local rotations, and joint velocities.
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import io
+import json
+import lzma
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import zstandard
+
+from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
+from ..codec.errors import InvalidParameterError, MocodecError
+from ..codec.keyframes import METHODS
+from ..codec.metrics import ACL_SHELL_MM, _world_points, shell_errors
+from ..codec import quat
+from ..formats.atomic import atomic_writer
+from ..formats.container import Archive, encode_clip, write_archive
+from ..formats.load import find_mocap_files, load_clip
+from .parallel import run_tasks
+
+__all__ = ["measure_clip", "report_rows", "format_rows", "plot_report", "add_parser", "find_anchors"]
+
+SUMMARY = ["clip", "max_error_mm", "method", "keyframe_ratio", "bytes", "ratio", "ratio_vs_xz", "acl_bytes",
+           "shell_max_mm", "shell_over_fraction", "max_mm", "rms_mm", "max_velocity_mm_s", "encode_s", "decode_s"]
+COLUMNS = ["clip", "path", "frames", "joints", "fps", "max_error_mm", "method", "keyframe_ratio", "residuals",
+           "bytes", "file_bytes", "keyframes", "raw7_bytes", "raw10_bytes", "source_bytes", "gzip_bytes", "xz_bytes",
+           "zstd_bytes", "ratio", "ratio_acl_basis", "ratio_vs_source", "ratio_vs_gzip", "ratio_vs_xz", "ratio_vs_zstd",
+           "acl_bytes", "acl_max_error_mm", "max_mm", "rms_mm", "shell_max_mm", "shell_p99_mm", "shell_over_fraction",
+           "max_rotation_deg", "max_velocity_mm_s", "rms_velocity_mm_s", "encode_s", "decode_s"]
+
+
+def find_anchors(start: Path | None = None) -> Path | None:
+    """``shared/anchors`` beside the repository or the working folder, or $MOCODEC_ANCHORS."""
+    env = os.environ.get("MOCODEC_ANCHORS")
+    if env:
+        return Path(env)
+    for base in [Path.cwd(), *Path.cwd().parents, Path(__file__).resolve().parents[1]]:
+        for cand in (base / "shared" / "anchors", base.parent / "shared" / "anchors"):
+            if (cand / "acl_2.1_default.csv").exists():
+                return cand
+    return None
+
+
+def _acl_table(anchors: Path | None) -> dict:
+    """ACL's rows by clip name: {name: {precision_mm: (bytes, max_error_mm)}}."""
+    out: dict = {}
+    if anchors is None:
+        return out
+    sweep = anchors / "acl_2.1_precision_sweep.csv"
+    if sweep.exists():
+        with open(sweep, newline="") as f:
+            for r in csv.DictReader(f):
+                name = r["clip"].rsplit("/", 1)[-1]
+                out.setdefault(name, {})[round(float(r["precision_cm"]) * 10, 6)] = (int(r["compressed_size"]), float(r["max_error_cm"]) * 10)
+    default = anchors / "acl_2.1_default.csv"
+    if default.exists():
+        with open(default, newline="") as f:
+            for r in csv.DictReader(f):
+                name = r["clip"].rsplit("/", 1)[-1]
+                out.setdefault(name, {})[0.1] = (int(r["acl_compressed_bytes"]), float(r["acl_max_error_cm"]) * 10)
+    return out
+
+
+def _source_bytes(path: Path, clip) -> bytes:
+    """The bytes a user would archive for this clip: the file, plus its ASF for an AMC."""
+    data = path.read_bytes()
+    if path.suffix.lower() == ".amc":
+        from ..formats.acclaim import find_asf
+
+        try:
+            data += find_asf(path).read_bytes()
+        except MocodecError:
+            pass
+    return data
+
+
+def _velocity_error(clip, back) -> tuple[float, float]:
+    a = _world_points(clip.skeleton, clip.rotations, clip.translations)
+    b = _world_points(back.skeleton, back.rotations, back.translations)
+    if clip.frame_count < 2:
+        return 0.0, 0.0
+    dv = np.linalg.norm(np.diff(a - b, axis=0), axis=-1) * clip.fps * clip.unit.mm
+    return float(dv.max()), float(np.sqrt((dv**2).mean()))
+
+
+def measure_clip(task) -> dict:
+    """Every setting for one clip (a picklable task for `run_tasks`)."""
+    path, opts, settings_list, acl = task
+    path = Path(path)
+    try:
+        clip = load_clip(path, **opts)
+        source = _source_bytes(path, clip)
+    except (MocodecError, OSError) as e:
+        return {"path": str(path), "error": str(e)}
+    baselines = {
+        "gzip_bytes": len(gzip.compress(source, compresslevel=9, mtime=0)),
+        "xz_bytes": len(lzma.compress(source, preset=9)),
+        "zstd_bytes": len(zstandard.ZstdCompressor(level=19).compress(source)),
+    }
+    raw7 = clip.frame_count * clip.joint_count * 7 * 4
+    raw10 = clip.frame_count * clip.joint_count * 10 * 4
+    rows = []
+    anchors = acl.get(clip.name, {})
+    with tempfile.TemporaryDirectory() as d:
+        for s in settings_list:
+            settings = EncoderSettings(**s)
+            t = time.perf_counter()
+            enc = encode_clip(clip, settings)
+            encode_s = time.perf_counter() - t
+            out = Path(d) / "c.mch5"
+            write_archive(out, [enc])
+            t = time.perf_counter()
+            with Archive(out) as arc:
+                back = arc.decode(arc.names[0])
+            decode_s = time.perf_counter() - t
+            a = _world_points(clip.skeleton, clip.rotations, clip.translations)
+            b = _world_points(back.skeleton, back.rotations, back.translations)
+            dist = np.linalg.norm(a - b, axis=-1) * clip.unit.mm
+            shell = shell_errors(clip.skeleton, clip.rotations, clip.translations, back.rotations, back.translations,
+                                 settings.shell_mm / clip.unit.mm) * clip.unit.mm
+            rot = np.degrees(quat.angle(quat.mul(quat.conj(clip.rotations), back.rotations)))
+            vmax, vrms = _velocity_error(clip, back)
+            acl_bytes, acl_err = anchors.get(round(settings.max_error_mm, 6), (None, None))
+            size = enc.size
+            rows.append({
+                "clip": clip.name, "path": str(path), "frames": clip.frame_count, "joints": clip.joint_count, "fps": clip.fps,
+                "max_error_mm": settings.max_error_mm, "method": settings.method,
+                "keyframe_ratio": settings.keyframe_ratio, "residuals": settings.residuals,
+                "bytes": size, "file_bytes": out.stat().st_size, "keyframes": enc.meta["keyframe_count"],
+                "raw7_bytes": raw7, "raw10_bytes": raw10, "source_bytes": len(source), **baselines,
+                "ratio": raw7 / size, "ratio_acl_basis": raw10 / size, "ratio_vs_source": len(source) / size,
+                "ratio_vs_gzip": baselines["gzip_bytes"] / size, "ratio_vs_xz": baselines["xz_bytes"] / size,
+                "ratio_vs_zstd": baselines["zstd_bytes"] / size,
+                "acl_bytes": acl_bytes, "acl_max_error_mm": acl_err,
+                "max_mm": float(dist.max()), "rms_mm": float(np.sqrt((dist**2).mean())),
+                "shell_max_mm": float(shell.max()), "shell_p99_mm": float(np.percentile(shell, 99)),
+                "shell_over_fraction": float((shell > settings.max_error_mm).mean()),
+                "max_rotation_deg": float(rot.max()), "max_velocity_mm_s": vmax, "rms_velocity_mm_s": vrms,
+                "encode_s": encode_s, "decode_s": decode_s,
+            })
+    return {"path": str(path), "rows": rows}
+
+
+def settings_grid(max_errors, ratios, methods, residuals=True) -> list[dict]:
+    out = []
+    for e in max_errors:
+        for m in methods:
+            for r in ratios:
+                out.append({"max_error_mm": e, "method": m, "keyframe_ratio": r, "residuals": residuals})
+    return out
+
+
+def report_rows(paths, settings_list, opts=None, jobs=None, progress=None, anchors=None):
+    """(rows, skipped [(path, reason)], interrupted) over every clip of ``paths``."""
+    files = find_mocap_files(paths)
+    if not files:
+        raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, paths)))
+    acl = _acl_table(anchors if anchors is not None else find_anchors())
+    tasks = [(f, opts or {}, settings_list, acl) for f in files]
+    results, interrupted = run_tasks(measure_clip, tasks, jobs=jobs, desc="report", progress=progress)
+    rows, skipped = [], []
+    for res in results:
+        if res is None:
+            continue
+        if "error" in res:
+            skipped.append((res["path"], res["error"].splitlines()[0]))
+        else:
+            rows.extend(res["rows"])
+    return rows, skipped, interrupted
+
+
+def format_rows(rows) -> str:
+    head = (f"{'clip':28} {'bound mm':>8} {'method':>10} {'bytes':>8} {'ratio':>6} {'vs xz':>6} {'ACL bytes':>9} "
+            f"{'shell max':>9} {'over':>5} {'max mm':>8} {'rms mm':>8} {'vel mm/s':>9} {'enc s':>6} {'dec s':>6}")
+    lines = [head]
+    for r in rows:
+        acl = f"{r['acl_bytes']:>9,}" if r["acl_bytes"] else f"{'-':>9}"
+        lines.append(
+            f"{r['clip'][:28]:28} {r['max_error_mm']:>8g} {r['method'][:10]:>10} {r['bytes']:>8,} {r['ratio']:>6.1f} "
+            f"{r['ratio_vs_xz']:>6.2f} {acl} {r['shell_max_mm']:>9.4f} {r['shell_over_fraction']:>5.0%} {r['max_mm']:>8.3f} "
+            f"{r['rms_mm']:>8.4f} {r['max_velocity_mm_s']:>9.2f} {r['encode_s']:>6.2f} {r['decode_s']:>6.3f}")
+    return "\n".join(lines)
+
+
+def totals(rows) -> list[dict]:
+    """Per setting: summed bytes (ours, raw, baselines, ACL where present) and the worst errors."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["max_error_mm"], r["method"], r["keyframe_ratio"], r["residuals"]), []).append(r)
+    out = []
+    for (e, m, kr, res), rs in sorted(groups.items(), key=lambda kv: (kv[0][1], str(kv[0][2]), kv[0][0])):
+        with_acl = [r for r in rs if r["acl_bytes"]]
+        out.append({
+            "max_error_mm": e, "method": m, "keyframe_ratio": kr, "residuals": res, "clips": len(rs),
+            "bytes": sum(r["bytes"] for r in rs), "raw7_bytes": sum(r["raw7_bytes"] for r in rs),
+            "ratio": sum(r["raw7_bytes"] for r in rs) / sum(r["bytes"] for r in rs),
+            "ratio_vs_xz": sum(r["xz_bytes"] for r in rs) / sum(r["bytes"] for r in rs),
+            "gzip_ratio": sum(r["raw7_bytes"] for r in rs) / sum(r["gzip_bytes"] for r in rs),
+            "xz_ratio": sum(r["raw7_bytes"] for r in rs) / sum(r["xz_bytes"] for r in rs),
+            "zstd_ratio": sum(r["raw7_bytes"] for r in rs) / sum(r["zstd_bytes"] for r in rs),
+            "acl_clips": len(with_acl),
+            "ours_on_acl_clips": sum(r["bytes"] for r in with_acl),
+            "acl_bytes": sum(r["acl_bytes"] for r in with_acl),
+            "acl_max_error_mm": max((r["acl_max_error_mm"] for r in with_acl), default=None),
+            "shell_max_mm": max(r["shell_max_mm"] for r in rs),
+            "shell_over_bone_frames": sum(round(r["shell_over_fraction"] * r["frames"] * r["joints"]) for r in rs),
+            "max_mm": max(r["max_mm"] for r in rs),
+            "rms_mm": float(np.sqrt(np.mean([r["rms_mm"] ** 2 for r in rs]))),
+            "encode_s": sum(r["encode_s"] for r in rs), "decode_s": sum(r["decode_s"] for r in rs),
+        })
+    return out
+
+
+def format_totals(tot) -> str:
+    lines = [f"{'bound mm':>8} {'method':>10} {'clips':>5} {'bytes':>10} {'ratio':>6} {'vs xz':>6} {'ACL/ours':>8} "
+             f"{'shell max':>9} {'over':>5} {'ACL max':>8} {'gzip':>5} {'xz':>5} {'zstd':>5}"]
+    for t in tot:
+        acl = f"{t['acl_bytes'] / t['ours_on_acl_clips']:>8.2f}" if t["acl_bytes"] else f"{'-':>8}"
+        aclmax = f"{t['acl_max_error_mm']:>8.3f}" if t["acl_max_error_mm"] is not None else f"{'-':>8}"
+        lines.append(f"{t['max_error_mm']:>8g} {t['method'][:10]:>10} {t['clips']:>5} {t['bytes']:>10,} {t['ratio']:>6.1f} "
+                     f"{t['ratio_vs_xz']:>6.2f} {acl} {t['shell_max_mm']:>9.4f} {t['shell_over_bone_frames']:>5} {aclmax} "
+                     f"{t['gzip_ratio']:>5.1f} {t['xz_ratio']:>5.1f} {t['zstd_ratio']:>5.1f}")
+    return "\n".join(lines)
+
+
+def plot_report(rows, path, anchors=None) -> None:
+    """Rate-distortion curves: worst shell error (log) against ratio vs raw float32, one curve
+    per method; the lossless baselines as vertical lines; ACL's points where it has the clips."""
+    from .plots import require_matplotlib, save_figure
+
+    plt = require_matplotlib()
+    tot = totals(rows)
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for (m, kr) in sorted({(t["method"], t["keyframe_ratio"]) for t in tot}, key=str):
+        pts = sorted((t["ratio"], t["shell_max_mm"]) for t in tot if t["method"] == m and t["keyframe_ratio"] == kr)
+        label = f"mocodec ({m}" + (f", keys {kr:g}" if kr else "") + ")"
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=label)
+    # ACL: its precision sweep over the same clips, where known
+    acl = _acl_table(anchors if anchors is not None else find_anchors())
+    names = {r["clip"]: r for r in rows}
+    pts = []
+    for prec in sorted({p for v in acl.values() for p in v}):
+        have = [n for n in names if prec in acl.get(n, {})]
+        if have and len(have) == len(names):
+            b = sum(acl[n][prec][0] for n in have)
+            raw = sum(names[n]["raw7_bytes"] for n in have)
+            pts.append((raw / b, max(acl[n][prec][1] for n in have)))
+    if pts:
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "s--", color="tab:red", label="ACL 2.1 (its worst error)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    low = ax.get_ylim()[0]
+    t0 = tot[0]
+    for name, key, style in (("gzip -9", "gzip_ratio", ":"), ("xz -9", "xz_ratio", "--"), ("zstd -19", "zstd_ratio", "-.")):
+        ax.axvline(t0[key], color="0.5", ls=style, lw=1)
+        ax.text(t0[key], low * 1.2, f" {name} (lossless)", rotation=90, va="bottom", fontsize=7, color="0.3")
+    ax.set_xlabel("compression ratio against raw float32 (7 floats per joint per frame)")
+    ax.set_ylabel("worst error, mm (ACL's 3 cm shell metric)")
+    ax.set_title(f"Rate-distortion over {len(names)} clip{'s' if len(names) != 1 else ''}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        return [float(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise InvalidParameterError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+
+
+def cmd_report(args) -> int:
+    from .codec_cmd import parse_length_mm
+
+    bounds = [parse_length_mm(x) for x in str(args.max_error).split(",") if x.strip()]
+    ratios = [None] if args.keyframe_ratio is None else _floats(args.keyframe_ratio, "--keyframe-ratio")
+    for r in ratios:
+        if r is not None and not (0 < r <= 1):
+            raise InvalidParameterError(f"--keyframe-ratio values must be in (0, 1], got {r}")
+    methods = [m.strip() for m in args.method.split(",")] if args.method else [DEFAULT_METHOD]
+    for m in methods:
+        if m not in METHODS:
+            raise InvalidParameterError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+    if args.plot:
+        from .plots import require_matplotlib
+
+        require_matplotlib()  # fail before the long run, not after
+    grid = settings_grid(bounds, ratios, methods, residuals=not args.no_residuals)
+    opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
+    rows, skipped, interrupted = report_rows(args.paths, grid, opts, jobs=args.jobs)
+    if args.csv:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+        with atomic_writer(args.csv) as f:
+            f.write(buf.getvalue())
+    if args.plot and rows:
+        plot_report(rows, args.plot)
+    if args.json:
+        print(json.dumps({"rows": rows, "totals": totals(rows) if rows else [], "skipped": [{"path": p, "reason": r} for p, r in skipped],
+                          "interrupted": interrupted}, indent=2))
+    else:
+        if rows:
+            print(format_rows(rows))
+            if len({r["clip"] for r in rows}) > 1:
+                print("\ntotals")
+                print(format_totals(totals(rows)))
+        for p, reason in skipped:
+            print(f"skipped {p}: {reason}")
+        print(f"{len({r['path'] for r in rows})} clips measured, {len(skipped)} skipped"
+              + (" (interrupted: the rows above are those finished)" if interrupted else "")
+              + (f"; wrote {args.plot}" if args.plot and rows else "") + (f"; wrote {args.csv}" if args.csv else ""))
+    return 130 if interrupted else 0
+
+
+def add_parser(sub, add_input_options) -> None:
+    p = sub.add_parser("report", help="error against compression ratio, with baselines, for files or folders of clips",
+                       description="For every clip and setting: encode, decode and measure size (against raw float32, "
+                                   "ACL's basis, the source file, and the source under gzip -9, xz -9 and zstd -19), "
+                                   "error (joint positions, ACL's shell metric, rotations, velocities) and time.")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="BVH/AMC files or folders (searched recursively)")
+    p.add_argument("--max-error", default="0.1mm", metavar="LIST",
+                   help="comma-separated error bounds, each VALUE[mm|cm|m] (default: 0.1mm)")
+    p.add_argument("--keyframe-ratio", default=None, metavar="LIST",
+                   help="comma-separated keyframe ratios in (0, 1] (default: the encoder chooses)")
+    p.add_argument("--method", default=None, metavar="LIST", help=f"comma-separated keyframe methods (default: {DEFAULT_METHOD}; "
+                                                                  f"choices: {', '.join(METHODS)})")
+    p.add_argument("--no-residuals", action="store_true", help="keyframes only (default: keyframes plus residuals)")
+    p.add_argument("--csv", metavar="OUT.csv", help="write every row (all columns) as CSV")
+    p.add_argument("--plot", metavar="OUT.png|svg", help="draw the rate-distortion curves (needs matplotlib: pip install 'mocodec[plot]')")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    add_input_options(p)
+    p.set_defaults(run=cmd_report)
