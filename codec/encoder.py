@@ -16,7 +16,7 @@ from . import quat
 from .errors import InvalidParameterError
 from .keyframes import METHODS, select_keyframes
 from .kinematics import forward_kinematics
-from .lattice import Quantized, dequantize, quantize
+from .lattice import Quantized, basis_for, dequantize, quantize
 from .metrics import ACL_SHELL_MM, matrix_columns, shell_from_world
 from .streams import join, split
 
@@ -84,6 +84,7 @@ class Plan:
     stats: dict = field(default_factory=dict)
     reference: tuple | None = None  # the original's world rotation matrices and positions
     decoded: tuple | None = None  # the motion whose error was measured: (T, J, 4), (T, J, 3)
+    bases: dict = field(default_factory=dict)  # chart bases stored: {index in rot_joints: float32 quaternion}
 
 
 def levers(skeleton, shell: float) -> np.ndarray:
@@ -100,6 +101,31 @@ def levers(skeleton, shell: float) -> np.ndarray:
             lever[a] = max(lever[a], float(np.linalg.norm(rest[v] - rest[a])) + shell)
             a = skeleton.parents[a]
     return lever
+
+
+def chart_bases(rotations: np.ndarray, rot_joints: np.ndarray):
+    """Per coded joint, the chart basis (`lattice.basis_for`), as matrices ``(R, 3, 3)`` and as
+    the float32 quaternions the file stores ``{index in rot_joints: (4,)}``; the matrices are
+    made from the stored quaternions, so encoder and decoder use the same."""
+    mats = np.broadcast_to(np.eye(3), (rot_joints.size, 3, 3)).copy()
+    stored = {}
+    for i, j in enumerate(rot_joints):
+        q = quat.continuous(rotations[:, j], axis=0)
+        b = basis_for(quat.to_mrp(q))
+        if b is None:
+            continue
+        from scipy.spatial.transform import Rotation
+
+        bq = Rotation.from_matrix(b).as_quat().astype(np.float32)
+        stored[i] = bq
+        mats[i] = basis_matrix(bq)
+    return mats, stored
+
+
+def basis_matrix(q32: np.ndarray) -> np.ndarray:
+    """The chart basis of a stored float32 quaternion (normalised in float64), ``(3, 3)``."""
+    q = np.asarray(q32, dtype=np.float64)
+    return matrix_columns(q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]))
 
 
 def _coded_tracks(clip, tol: float, lever: np.ndarray):
@@ -128,7 +154,7 @@ def rebuild(lat: Quantized, keys: np.ndarray, chunk_starts: np.ndarray, frames: 
     R, P = lat.rot_joints.size, lat.tr_joints.size
     rot_i = ints[:, : 3 * R].reshape(frames, R, 3)
     tr_i = ints[:, 3 * R :].reshape(frames, P, 3)
-    rot, tr = dequantize(lat.rot_steps, lat.rot_ref, rot_i, lat.tr_steps, tr_i, chunk_starts)
+    rot, tr = dequantize(lat.rot_steps, lat.rot_ref, rot_i, lat.tr_steps, tr_i, chunk_starts, lat.rot_bases)
     out_r = np.broadcast_to(const_rot, (frames,) + const_rot.shape).copy()
     out_t = np.broadcast_to(const_tr, (frames,) + const_tr.shape).copy()
     out_r[:, lat.rot_joints] = rot
@@ -204,9 +230,11 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     ends = np.append(starts[1:] - 1, frames - 1)
     size_of = size_of or _entropy_bytes
 
+    bases, basis_quats = chart_bases(clip.rotations, rot_joints)
+
     def lattice_for(scale):
         rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-        return quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts)
+        return quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts, bases)
 
     def check(lat, keys, residuals):
         if residuals:  # every frame decodes to its lattice value: quantize's own FK is the decoder's
@@ -221,6 +249,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     else:
         lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
     plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats, (world_m, world[1]))
+    plan.bases = basis_quats
     # the final check, on the motion rebuilt from the chosen streams exactly as decoded
     if settings.residuals:  # the lattice decodes the same whatever the keys: err stands
         plan.decoded = (lat.decoded_rotations, lat.decoded_translations)

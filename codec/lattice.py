@@ -46,8 +46,9 @@ class Quantized:
     _TIME_MAJOR = ("rot_ref", "rot_ints", "tr_ints", "decoded_rotations", "decoded_translations",
                    "world_rotations", "world_positions")
 
-    def __init__(self, rot_joints, rot_steps, tr_joints, tr_steps, **joint_major):
+    def __init__(self, rot_joints, rot_steps, tr_joints, tr_steps, rot_bases=None, **joint_major):
         self.rot_joints, self.rot_steps = rot_joints, rot_steps
+        self.rot_bases = _identity_bases(rot_joints.size) if rot_bases is None else rot_bases
         self.tr_joints, self.tr_steps = tr_joints, tr_steps
         for k, v in joint_major.items():
             setattr(self, "jm_" + k, v)
@@ -58,6 +59,27 @@ class Quantized:
             setattr(self, name, value)
             return value
         raise AttributeError(name)
+
+
+def _identity_bases(n: int) -> np.ndarray:
+    return np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+
+
+def basis_for(mrp: np.ndarray) -> np.ndarray | None:
+    """A chart basis for one joint's MRP vectors ``(T, 3)``: the principal axes when the motion
+    is about one axis (the second principal variance under 1 % of the first), else None.
+
+    A one-axis joint (a knee, an elbow, ASF bones with one dof) then has one busy lattice
+    column instead of two or three correlated ones.
+    """
+    centred = mrp - mrp.mean(axis=0)
+    values, vectors = np.linalg.eigh(centred.T @ centred)
+    values, vectors = values[::-1], vectors[:, ::-1]
+    if values[0] <= 0 or values[1] > 0.01 * values[0]:
+        return None
+    if np.linalg.det(vectors) < 0:
+        vectors[:, 2] *= -1.0
+    return vectors
 
 
 def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
@@ -76,7 +98,7 @@ def _sign_continuous_chunks(q: np.ndarray, chunk: np.ndarray, starts: np.ndarray
 
 
 def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints, rot_steps,
-             tr_joints, tr_steps, chunk_starts) -> Quantized:
+             tr_joints, tr_steps, chunk_starts, rot_bases=None) -> Quantized:
     """Quantize closed loop (module docstring). ``world_rot/world_pos`` are the original's FK;
     ``rotations/translations`` its local tracks (tracks not coded keep their first frame).
 
@@ -100,6 +122,7 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
     rot_ints = np.zeros((rot_joints.size, frames, 3), dtype=np.int64)
     tr_ints = np.zeros((tr_joints.size, frames, 3), dtype=np.int64)
     parents = skeleton.parents
+    bases = _identity_bases(rot_joints.size) if rot_bases is None else rot_bases
     for level in skeleton.levels:
         par = parents[level]
         root = par[0] < 0
@@ -112,15 +135,16 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
                 target = quat.mul(quat.conj(wr[parents[coded]]), W[coded])
             target = quat.continuous(target, axis=1)
             steps = rot_steps[cols][:, None, None]
+            B = bases[cols]  # (n, 3, 3): chart coordinates c = B^T p, p = B c
             first = target[:, chunk_starts]
             first = np.where(first[..., 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
-            a = np.round(quat.to_mrp(first) / steps)  # (n, C, 3)
-            ref = quat.from_mrp(a * steps)[:, chunk]  # (n, T, 4)
+            a = np.round(np.einsum("nji,ntj->nti", B, quat.to_mrp(first)) / steps)  # (n, C, 3)
+            ref = quat.from_mrp(np.einsum("nij,ntj->nti", B, a * steps))[:, chunk]  # (n, T, 4)
             rel = _sign_continuous_chunks(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
-            n = np.round(quat.to_mrp(rel) / steps)
+            n = np.round(np.einsum("nji,ntj->nti", B, quat.to_mrp(rel)) / steps)
             rot_ref[cols] = a
             rot_ints[cols] = n
-            dec_rot[coded] = quat.mul(ref, quat.from_mrp(n * steps))
+            dec_rot[coded] = quat.mul(ref, quat.from_mrp(np.einsum("nij,ntj->nti", B, n * steps)))
         # world rotations of the whole level, from decoded local ones
         if root:
             wr[level] = dec_rot[level]
@@ -142,15 +166,16 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
             wp[level] = dec_tr[level]
         else:
             wp[level] = wp[par] + quat.rotate(wr[par], dec_tr[level])
-    return Quantized(rot_joints, rot_steps, tr_joints, tr_steps, rot_ref=rot_ref, rot_ints=rot_ints, tr_ints=tr_ints,
+    return Quantized(rot_joints, rot_steps, tr_joints, tr_steps, bases, rot_ref=rot_ref, rot_ints=rot_ints, tr_ints=tr_ints,
                      decoded_rotations=dec_rot, decoded_translations=dec_tr, world_rotations=wr, world_positions=wp)
 
 
-def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts):
+def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts, rot_bases=None):
     """Decoded local rotations ``(T, R, 4)`` and translations ``(T, P, 3)`` of the coded tracks."""
     frames = rot_ints.shape[0]
     chunk = chunk_of_frames(chunk_starts, frames)
-    ref = quat.from_mrp(rot_ref * rot_steps[:, None])
-    rot = quat.mul(ref[chunk], quat.from_mrp(rot_ints * rot_steps[:, None]))
+    B = _identity_bases(rot_steps.size) if rot_bases is None else rot_bases
+    ref = quat.from_mrp(np.einsum("rij,crj->cri", B, rot_ref * rot_steps[:, None]))
+    rot = quat.mul(ref[chunk], quat.from_mrp(np.einsum("rij,trj->tri", B, rot_ints * rot_steps[:, None])))
     tr = tr_ints * tr_steps[:, None]
     return rot, tr

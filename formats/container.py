@@ -25,7 +25,7 @@ import zstandard
 
 from ..codec import quat
 from ..codec.clip import Clip, nominal_rate
-from ..codec.encoder import EncoderSettings, Plan, chunk_streams, plan_encoding
+from ..codec.encoder import EncoderSettings, Plan, basis_matrix, chunk_streams, plan_encoding
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.kinematics import forward_kinematics
 from ..codec.lattice import dequantize
@@ -77,10 +77,12 @@ def _plan_size(plan: Plan) -> int:
 # (BVH offsets like 93.9241 print short) or as little-endian float64 after the JSON (ASF offsets
 # like 2.2839899999999999 take 8 bytes, not 19 characters). Both are exact.
 BINARY_ARRAYS = (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
-                 (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"))
-_ARRAY_WIDTH = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3}
-# steps are float32 values (the encoder picks them so), stored in 4 bytes
-_ARRAY_DTYPE = {"rotation_steps": "<f4", "translation_steps": "<f4"}
+                 (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"),
+                 (None, "basis_quaternions"))
+_ARRAY_WIDTH = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3,
+                "basis_quaternions": 4}
+# steps and bases are float32 values (the encoder picks them so), stored in 4 bytes
+_ARRAY_DTYPE = {"rotation_steps": "<f4", "translation_steps": "<f4", "basis_quaternions": "<f4"}
 
 
 def pack_meta(meta: dict) -> bytes:
@@ -153,6 +155,9 @@ def _meta(clip: Clip, plan: Plan, settings: EncoderSettings) -> dict:
         "constant_rotations": plan.const_rotations[_uncoded_rotations(clip.skeleton, lat.rot_joints)].tolist(),
         "constant_translations": plan.const_translations[_uncoded_translations(clip.skeleton, lat.tr_joints)].tolist(),
         "chunk_starts": plan.chunk_starts.tolist(),
+        # chart bases: positions in rotation_joints, and their float32 quaternions
+        "basis_joints": sorted(int(i) for i in plan.bases),
+        "basis_quaternions": [plan.bases[i].astype(np.float64).tolist() for i in sorted(plan.bases)],
         "residuals": plan.residuals,
         "keyframe_count": int(plan.keys.size),
         "max_error_mm": plan.max_error_mm,
@@ -293,6 +298,16 @@ class _ClipDecoder:
         st = self.starts
         if st.ndim != 1 or st.size < 1 or st[0] != 0 or (np.diff(st) <= 0).any() or st[-1] >= self.frames:
             raise FormatError(f"{what}: chunk_starts must start at 0 and increase below frame_count")
+        try:
+            bj = np.asarray(meta.get("basis_joints", []), dtype=np.int64)
+            bq = np.asarray(meta.get("basis_quaternions", []), dtype=np.float64).reshape(-1, 4)
+        except (TypeError, ValueError) as e:
+            raise FormatError(f"{what}: malformed chart bases ({e})") from None
+        if bj.size != bq.shape[0] or (bj.size and (bj.min() < 0 or bj.max() >= self.rot_joints.size)):
+            raise FormatError(f"{what}: chart bases do not match the rotation joints")
+        self.bases = np.broadcast_to(np.eye(3), (self.rot_joints.size, 3, 3)).copy()
+        for i, q in zip(bj, bq):
+            self.bases[i] = basis_matrix(q)
         self.meta = meta
         self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
         self._zero = np.zeros(1, dtype=np.int64)
@@ -315,7 +330,7 @@ class _ClipDecoder:
         ints = join(ks, rs, keys, L)
         rot_i = ints[:, : 3 * R].reshape(L, R, 3)
         tr_i = ints[:, 3 * R :].reshape(L, P, 3)
-        rot, tr = dequantize(self.rot_steps, refs.reshape(1, R, 3), rot_i, self.tr_steps, tr_i, self._zero)
+        rot, tr = dequantize(self.rot_steps, refs.reshape(1, R, 3), rot_i, self.tr_steps, tr_i, self._zero, self.bases)
         if out is None:
             out = (np.empty((L,) + self.const_rot.shape), np.empty((L,) + self.const_tr.shape))
         out_r, out_t = out

@@ -60,8 +60,15 @@ def _spline(x, y, t):
     return np.array(out)
 
 
-def _E(u, sigma):
-    p = np.asarray(u, dtype=np.float64) * sigma
+def _basis(b):
+    x, y, z, w = b / np.sqrt(b[0] ** 2 + b[1] ** 2 + b[2] ** 2 + b[3] ** 2)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _E(u, sigma, B):
+    p = (np.asarray(u, dtype=np.float64) * sigma) @ B.T
     sq = (p[..., 0] ** 2 + p[..., 1] ** 2 + p[..., 2] ** 2)[..., None]
     return np.concatenate([2 * p / (1 + sq), (1 - sq) / (1 + sq)], axis=-1)
 
@@ -88,10 +95,12 @@ def _metadata(data):
     meta = json.loads(data[4 : 4 + n])
     pos = 4 + n
     for outer, key in (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
-                       (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations")):
+                       (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"),
+        (None, "basis_quaternions")):
         holder = meta[outer] if outer else meta
         if not isinstance(holder[key], dict):  # stored as JSON numbers
-            width = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3}
+            width = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3,
+                     "basis_quaternions": 4}
             arr = np.asarray(holder[key], dtype=np.float64)
             holder[key] = arr.reshape(-1, width[key]) if key in width else arr
             continue
@@ -154,10 +163,12 @@ def decode_file(path) -> dict:
                         n[others, col] = pred + (r[:, col] if N else 0)
                 a = starts[c]
                 refs = refs.reshape(R, 3)
+                bases = {int(i): _basis(q) for i, q in zip(meta["basis_joints"], meta["basis_quaternions"])}
                 for i, j in enumerate(rj):
                     sigma = meta["rotation_steps"][i]
-                    rho = _E(refs[i], sigma)
-                    rot[a : a + L, j] = _hamilton(rho, _E(n[:, 3 * i : 3 * i + 3], sigma))
+                    B = bases.get(i, np.eye(3))
+                    rho = _E(refs[i], sigma, B)
+                    rot[a : a + L, j] = _hamilton(rho, _E(n[:, 3 * i : 3 * i + 3], sigma, B))
                 for i, j in enumerate(tj):
                     tr[a : a + L, j] = n[:, 3 * R + 3 * i : 3 * R + 3 * i + 3] * meta["translation_steps"][i]
             out[name] = (rot, tr)
