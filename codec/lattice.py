@@ -82,6 +82,16 @@ def basis_for(mrp: np.ndarray) -> np.ndarray | None:
     return vectors
 
 
+def _chart(B: np.ndarray):
+    """Maps to and from chart coordinates for joint-major ``(n, T, 3)`` vectors and bases
+    ``(n, 3, 3)``; the identity costs nothing (most joints have no basis)."""
+    if np.array_equal(B, np.broadcast_to(np.eye(3), B.shape)):
+        same = lambda v: v  # noqa: E731
+        return same, same
+    Bt = np.ascontiguousarray(np.swapaxes(B, 1, 2))
+    return (lambda p: np.matmul(p, B)), (lambda c: np.matmul(c, Bt))
+
+
 def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
     """Chunk index of every frame, ``(T,)``, for chunks starting at ``starts`` (first is 0)."""
     idx = np.zeros(frames, dtype=np.int64)
@@ -136,15 +146,16 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
             target = quat.continuous(target, axis=1)
             steps = rot_steps[cols][:, None, None]
             B = bases[cols]  # (n, 3, 3): chart coordinates c = B^T p, p = B c
+            to_chart, from_chart = _chart(B)
             first = target[:, chunk_starts]
             first = np.where(first[..., 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
-            a = np.round(np.einsum("nji,ntj->nti", B, quat.to_mrp(first)) / steps)  # (n, C, 3)
-            ref = quat.from_mrp(np.einsum("nij,ntj->nti", B, a * steps))[:, chunk]  # (n, T, 4)
+            a = np.round(to_chart(quat.to_mrp(first)) / steps)  # (n, C, 3)
+            ref = quat.from_mrp(from_chart(a * steps))[:, chunk]  # (n, T, 4)
             rel = _sign_continuous_chunks(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
-            n = np.round(np.einsum("nji,ntj->nti", B, quat.to_mrp(rel)) / steps)
+            n = np.round(to_chart(quat.to_mrp(rel)) / steps)
             rot_ref[cols] = a
             rot_ints[cols] = n
-            dec_rot[coded] = quat.mul(ref, quat.from_mrp(np.einsum("nij,ntj->nti", B, n * steps)))
+            dec_rot[coded] = quat.mul(ref, quat.from_mrp(from_chart(n * steps)))
         # world rotations of the whole level, from decoded local ones
         if root:
             wr[level] = dec_rot[level]
@@ -174,8 +185,15 @@ def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts, ro
     """Decoded local rotations ``(T, R, 4)`` and translations ``(T, P, 3)`` of the coded tracks."""
     frames = rot_ints.shape[0]
     chunk = chunk_of_frames(chunk_starts, frames)
-    B = _identity_bases(rot_steps.size) if rot_bases is None else rot_bases
-    ref = quat.from_mrp(np.einsum("rij,crj->cri", B, rot_ref * rot_steps[:, None]))
-    rot = quat.mul(ref[chunk], quat.from_mrp(np.einsum("rij,trj->tri", B, rot_ints * rot_steps[:, None])))
+    p_ref = rot_ref * rot_steps[:, None]  # (C, R, 3)
+    p = rot_ints * rot_steps[:, None]  # (T, R, 3)
+    if rot_bases is not None:
+        idx = np.nonzero(~np.all(rot_bases == np.eye(3), axis=(1, 2)))[0]  # joints with a basis
+        if idx.size:
+            B = rot_bases[idx]
+            p_ref[:, idx] = np.einsum("rij,crj->cri", B, p_ref[:, idx])
+            p[:, idx] = np.einsum("rij,trj->tri", B, p[:, idx])
+    ref = quat.from_mrp(p_ref)
+    rot = quat.mul(ref[chunk], quat.from_mrp(p))
     tr = tr_ints * tr_steps[:, None]
     return rot, tr

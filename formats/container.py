@@ -12,6 +12,7 @@ bytes of its chunks.
 
 from __future__ import annotations
 
+import bisect
 import copy
 import json
 import re
@@ -309,6 +310,8 @@ class _ClipDecoder:
         for i, q in zip(bj, bq):
             self.bases[i] = basis_matrix(q)
         self.meta = meta
+        self.rate = nominal_rate(float(meta["frame_time"]))
+        self.starts_list = self.starts.tolist()
         self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
         self._zero = np.zeros(1, dtype=np.int64)
         self._uncoded_r = np.setdiff1d(np.arange(J), self.rot_joints)
@@ -523,24 +526,26 @@ class Archive:
 
     def pose(self, name: str, time: float):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds, interpolated
-        between the two nearest frames (normalised lerp of rotations)."""
-        dec = self.decoder(name)
-        f = float(time) * nominal_rate(float(dec.meta["frame_time"]))
-        if not np.isfinite(f) or f < 0 or f > dec.frames - 1 + 1e-9:
-            raise InvalidParameterError(f"time {time} s is outside the clip (0 to {(dec.frames - 1) / nominal_rate(float(dec.meta['frame_time'])):.4f} s)")
+        between the two nearest frames (normalised lerp of rotations). Decoded chunks are kept,
+        so poses near each other cost a few array operations."""
+        dec = self._decoders.get(name) or self.decoder(name)
+        f = float(time) * dec.rate
+        if not (0.0 <= f <= dec.frames - 1 + 1e-9):
+            raise InvalidParameterError(f"time {time} s is outside the clip (0 to {(dec.frames - 1) / dec.rate:.4f} s)")
         i = min(int(f), dec.frames - 1)
         w = f - i
-        c = int(np.searchsorted(dec.starts, i, side="right") - 1)
+        c = bisect.bisect_right(dec.starts_list, i) - 1
         r, t = self._chunk(name, c)
-        k = i - int(dec.starts[c])
-        if w <= 0 or i + 1 >= dec.frames:
+        k = i - dec.starts_list[c]
+        if w <= 0.0 or i + 1 >= dec.frames:
             return r[k].copy(), t[k].copy()
         if k + 1 < r.shape[0]:
             r1, t1 = r[k + 1], t[k + 1]
         else:
             rn, tn = self._chunk(name, c + 1)
             r1, t1 = rn[0], tn[0]
-        r0 = r[k]
-        sign = np.where(np.einsum("jk,jk->j", r0, r1) < 0, -1.0, 1.0)[:, None]
-        rot = quat.normalize((1 - w) * r0 + w * sign * r1)
-        return rot, (1 - w) * t[k] + w * t1
+        r0, t0 = r[k], t[k]
+        r1 = r1 * np.copysign(1.0, (r0 * r1).sum(axis=1))[:, None]  # the nearer of r1, -r1
+        q = r0 + w * (r1 - r0)
+        q /= np.sqrt((q * q).sum(axis=1))[:, None]
+        return q, t0 + w * (t1 - t0)
