@@ -87,10 +87,22 @@ def sizes(settings=EncoderSettings(), jobs=2):
     return totals
 
 
+def structure_bytes(path) -> int:
+    """File bytes that are HDF5 structure: not dataset data, not attribute values."""
+    import h5py
+
+    size = Path(path).stat().st_size
+    with h5py.File(path, "r") as f:
+        content = sum(v.nbytes for v in (np.asarray(x) for x in f.attrs.values()))
+        for ds in f["clips"].values():
+            content += ds.nbytes + sum(np.asarray(x).nbytes for x in ds.attrs.values())
+    return size - content
+
+
 def access():
     acl = acl_rows()
     keys = sorted(k for k in acl if k.startswith("hdm05"))[:20] + sorted(k for k in acl if k.startswith("bandai"))[:20]
-    for chunk in (32, 64, 128, 256):
+    for chunk in (64, 128, 256) if "--quick" not in sys.argv else ():
         with ProcessPoolExecutor(2) as pool:
             chunked = sum(r[1] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=chunk)) for k in keys]))
             whole = sum(r[1] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=10**9)) for k in keys]))
@@ -103,16 +115,18 @@ def access():
         p = Path(d) / "one.mch5"
         write_archive(p, [enc])
         size = p.stat().st_size
-        print(f"one {clip.frame_count}-frame clip: file {size:,} bytes, data {enc.size:,}, HDF5 structure and attributes "
-              f"{size - enc.size:,} ({100 * (size - enc.size) / size:.1f} %)")
+        st = structure_bytes(p)
+        print(f"one {clip.frame_count}-frame clip: file {size:,} bytes, data {enc.size:,}; HDF5 structure {st:,} bytes "
+              f"({100 * st / size:.1f} %), attributes {size - enc.size - st:,}")
         files = sorted((DATA / "hdm05/amc").glob("*.amc")) + sorted((DATA / "bandai_namco").glob("*.bvh"))
         encs = [encode_clip(load_clip(f)) for f in files[:100]]
         p = Path(d) / "many.mch5"
         write_archive(p, encs)
         size = p.stat().st_size
         data = sum(e.size for e in encs)
-        print(f"archive of {len(encs)} clips: file {size:,} bytes, data {data:,}, HDF5 structure and attributes "
-              f"{size - data:,} ({100 * (size - data) / size:.2f} %)")
+        st = structure_bytes(p)
+        print(f"archive of {len(encs)} clips: file {size:,} bytes, data {data:,}; HDF5 structure {st:,} bytes "
+              f"({100 * st / size:.2f} %), attributes {size - data - st:,}")
 
 
 def speed():
@@ -157,6 +171,6 @@ def speed():
 
 
 if __name__ == "__main__":
-    what = sys.argv[1:] or ["sizes", "access", "speed"]
+    what = [a for a in sys.argv[1:] if not a.startswith("--")] or ["sizes", "access", "speed"]
     for w in what:
         {"sizes": sizes, "access": access, "speed": speed}[w]()

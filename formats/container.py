@@ -4,6 +4,7 @@
     /clips/<name>           uint8 dataset: the clip's zstd frames back to back
         attrs: index        uint64 (C + 1, 4): byte offset, byte length, CRC-32, first frame
                config       JSON: the encoder settings and versions that made the clip
+                            (on / instead when every clip of the file shares them)
 
 Row 0 of ``index`` is the clip's metadata frame (JSON: skeleton, timing, units, tracks, steps,
 constants); rows 1..C are the chunks, each decodable on its own, so a frame range reads only the
@@ -175,14 +176,14 @@ def encode_clip(clip: Clip, settings: EncoderSettings | None = None, source: dic
         raise InvalidParameterError(f"encode_clip needs a Clip, got {type(clip).__name__}")
     plan = plan_encoding(clip, settings, size_of=_plan_size)
     meta = _meta(clip, plan, settings)
+    if source:
+        meta["source"] = source  # informative: the file the clip came from
     frames = [_compress(pack_meta(meta))]
     firsts = [0]
     for start, L, k, ref, ks, rs in chunk_streams(plan, clip.frame_count):
         frames.append(_compress(pack_chunk(L, k, ref, ks, rs)))
         firsts.append(start)
     config = {"settings": settings.to_dict(), "writer": WRITER, "format_version": FORMAT_VERSION}
-    if source:
-        config["source"] = source
     enc = EncodedClip(clip.name, frames, firsts, config, meta, raw_bytes=clip.frame_count * clip.joint_count * 7 * 4)
     # decode what is about to be written: it must be the motion whose error the plan measured
     # on every joint and frame (and found within the bound)
@@ -234,6 +235,12 @@ def write_archive(path, clips: list[EncodedClip]) -> dict:
             f.attrs["format_version"] = np.int64(FORMAT_VERSION)
             f.attrs["writer"] = _fixed(WRITER)
             g = f.create_group("clips")
+            # one configuration for the whole file when every clip shares it (an archive made
+            # by one command), else one per clip
+            configs = {json.dumps(enc.config, sort_keys=True, separators=(",", ":")) for enc in clips}
+            shared = len(configs) == 1
+            if shared:
+                f.attrs["config"] = _fixed(configs.pop())
             for enc in clips:
                 name = _clip_name(enc.name, taken)
                 data = b"".join(enc.frames)
@@ -244,7 +251,8 @@ def write_archive(path, clips: list[EncodedClip]) -> dict:
                 )
                 ds = g.create_dataset(name, data=np.frombuffer(data, dtype=np.uint8))
                 ds.attrs["index"] = index
-                ds.attrs["config"] = _fixed(json.dumps(enc.config, separators=(",", ":")))
+                if not shared:
+                    ds.attrs["config"] = _fixed(json.dumps(enc.config, sort_keys=True, separators=(",", ":")))
                 names[enc.name] = name
     return names
 
@@ -480,7 +488,8 @@ class Archive:
             meta.pop(k)
         meta["bytes"] = int(ds.shape[0])
         meta["chunk_count"] = int(index.shape[0] - 1)
-        meta["config"] = json.loads(_text(ds.attrs["config"])) if "config" in ds.attrs else None
+        holder = ds.attrs if "config" in ds.attrs else self._file.attrs
+        meta["config"] = json.loads(_text(holder["config"])) if "config" in holder else None
         meta["joint_count"] = dec.skeleton.joint_count
         return meta
 

@@ -104,7 +104,8 @@ def main():
         idx[0, 2] = zlib.crc32(junk)
         idx[1:, 0] = (idx[1:, 0].astype(np.int64) + shift).astype(np.uint64)
         nd.attrs["index"] = idx
-        nd.attrs["config"] = attrs["config"]
+        if "config" in attrs:
+            nd.attrs["config"] = attrs["config"]
 
     bad("bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_meta))
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
