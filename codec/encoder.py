@@ -26,6 +26,9 @@ __all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild
 DEFAULT_METHOD = "lri-greedy"
 
 
+EFFORTS = ("default", "high")
+
+
 @dataclass(frozen=True)
 class EncoderSettings:
     """What the encoder is asked for. Every field has a unit and a default.
@@ -38,6 +41,8 @@ class EncoderSettings:
         method: keyframe selector (`keyframes.METHODS`), default ``lri-greedy``.
         residuals: False for keyframes only: the bound is met by keyframe placement alone.
         chunk_frames: target frames per chunk, the unit of random access (default 256).
+        effort: ``"default"``, or ``"high"`` to also grow each joint's step while the checked
+            bound still holds (about 20-40 more quantization passes: smaller, slower).
     """
 
     max_error_mm: float = 0.1
@@ -47,8 +52,11 @@ class EncoderSettings:
     method: str = DEFAULT_METHOD
     residuals: bool = True
     chunk_frames: int = 256
+    effort: str = "default"
 
     def __post_init__(self):
+        if self.effort not in EFFORTS:
+            raise InvalidParameterError(f"effort must be one of {', '.join(EFFORTS)}, got {self.effort!r}")
         if not np.isfinite(self.max_error_mm) or self.max_error_mm <= 0:
             raise InvalidParameterError(f"max_error must be a positive number of millimetres, got {self.max_error_mm!r}")
         if not np.isfinite(self.shell_mm) or self.shell_mm <= 0:
@@ -232,9 +240,11 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
 
     bases, basis_quats = chart_bases(clip.rotations, rot_joints)
 
-    def lattice_for(scale):
-        rs, ts = _steps(scale, lever, rot_joints, tr_joints)
+    def lattice_with(rs, ts):
         return quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts, bases)
+
+    def lattice_for(scale):
+        return lattice_with(*_steps(scale, lever, rot_joints, tr_joints))
 
     def check(lat, keys, residuals):
         if residuals:  # every frame decodes to its lattice value: quantize's own FK is the decoder's
@@ -245,6 +255,8 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     stats: dict = {"passes": 0}
     if settings.residuals:
         lat, err = _search_scale(lattice_for, lambda lat: check(lat, None, True), bound, stats)
+        if settings.effort == "high":
+            lat = _grow_steps(lat, lattice_with, lambda lat: check(lat, None, True), bound, stats)
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
     else:
         lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
@@ -302,6 +314,27 @@ def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int =
             best = (scale, lat, err)
     stats["scale"] = best[0]
     return best[1], best[2]
+
+
+def _grow_steps(lat, lattice_with, error_of, bound: float, stats: dict, factor: float = 1.25, rounds: int = 2):
+    """Grow one joint's step at a time by ``factor`` and keep it where the checked worst error
+    still holds (effort "high"). Translation steps are tried too, as one group."""
+    rs, ts = lat.rot_steps.copy(), lat.tr_steps.copy()
+    for _ in range(rounds):
+        grown = False
+        for i in list(range(rs.size)) + ([-1] if ts.size else []):
+            trial_r, trial_t = rs.copy(), ts.copy()
+            if i >= 0:
+                trial_r[i] = _float32_down(np.array([rs[i] * factor]))[0]
+            else:
+                trial_t = _float32_down(ts * factor)
+            trial = lattice_with(trial_r, trial_t)
+            stats["passes"] += 1
+            if float(error_of(trial).max()) <= bound:
+                rs, ts, lat, grown = trial_r, trial_t, trial, True
+        if not grown:
+            break
+    return lat
 
 
 def _key_count(settings: EncoderSettings, frames: int) -> int | None:

@@ -65,6 +65,16 @@ def test_keyframes_only_meets_the_bound_by_placement(data_dir, tmp_path, method)
     assert not info["residuals"] and 2 <= info["keyframe_count"] < clip.frame_count
 
 
+def test_high_effort_is_no_larger_and_keeps_the_bound(data_dir, tmp_path):
+    clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
+    base = encode_clip(clip, EncoderSettings())
+    back, _ = roundtrip(clip, EncoderSettings(effort="high"), tmp_path)
+    assert shell_mm(clip, back).max() <= 0.1
+    assert encode_clip(clip, EncoderSettings(effort="high")).size <= base.size * 1.01
+    with pytest.raises(InvalidParameterError, match="effort"):
+        EncoderSettings(effort="max")
+
+
 def test_frame_range_and_pose(data_dir, tmp_path):
     clip = load_clip(data_dir / "cmu_asfamc/usc_csci520_starter/07_05-walk.amc")
     back, path = roundtrip(clip, EncoderSettings(chunk_frames=64), tmp_path)

@@ -52,6 +52,7 @@ def settings_from_args(args) -> EncoderSettings:
         method=args.method,
         residuals=not args.no_residuals,
         chunk_frames=args.chunk_frames,
+        effort=args.effort,
     )
 
 
@@ -186,6 +187,9 @@ def add_parsers(sub, add_input_options) -> None:
                         "keyframe placement alone (default: keyframes plus residuals)")
     p.add_argument("--chunk-frames", type=int, default=256, metavar="N",
                    help="frames per chunk, the unit of random access (default: 256)")
+    p.add_argument("--effort", choices=["default", "high"], default="default",
+                   help="'high' also grows each joint's step while the bound holds: about 4 %% smaller, "
+                        "ten times slower (default: default)")
     p.add_argument("--json", action="store_true", help="print JSON")
     add_input_options(p)
     p.set_defaults(run=cmd_encode)

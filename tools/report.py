@@ -155,12 +155,12 @@ def measure_clip(task) -> dict:
     return {"path": str(path), "rows": rows}
 
 
-def settings_grid(max_errors, ratios, methods, residuals=True) -> list[dict]:
+def settings_grid(max_errors, ratios, methods, residuals=True, effort="default") -> list[dict]:
     out = []
     for e in max_errors:
         for m in methods:
             for r in ratios:
-                out.append({"max_error_mm": e, "method": m, "keyframe_ratio": r, "residuals": residuals})
+                out.append({"max_error_mm": e, "method": m, "keyframe_ratio": r, "residuals": residuals, "effort": effort})
     return out
 
 
@@ -299,7 +299,7 @@ def cmd_report(args) -> int:
         from .plots import require_matplotlib
 
         require_matplotlib()  # fail before the long run, not after
-    grid = settings_grid(bounds, ratios, methods, residuals=not args.no_residuals)
+    grid = settings_grid(bounds, ratios, methods, residuals=not args.no_residuals, effort=args.effort)
     opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
     rows, skipped, interrupted = report_rows(args.paths, grid, opts, jobs=args.jobs)
     if args.csv:
@@ -341,6 +341,8 @@ def add_parser(sub, add_input_options) -> None:
     p.add_argument("--method", default=None, metavar="LIST", help=f"comma-separated keyframe methods (default: {DEFAULT_METHOD}; "
                                                                   f"choices: {', '.join(METHODS)})")
     p.add_argument("--no-residuals", action="store_true", help="keyframes only (default: keyframes plus residuals)")
+    p.add_argument("--effort", choices=["default", "high"], default="default",
+                   help="encoder effort (default: default; 'high' is smaller and about ten times slower)")
     p.add_argument("--csv", metavar="OUT.csv", help="write every row (all columns) as CSV")
     p.add_argument("--plot", metavar="OUT.png|svg", help="draw the rate-distortion curves (needs matplotlib: pip install 'mocodec[plot]')")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
