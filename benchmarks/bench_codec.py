@@ -1,6 +1,7 @@
 """The codec's figures (issue 4; docs/performance.md), measured side by side with ACL.
 
     python benchmarks/bench_codec.py sizes      # bytes at the default bound vs ACL, all dev clips
+    python benchmarks/bench_codec.py sizes --effort high
     python benchmarks/bench_codec.py access     # chunked vs unchunked size, container overhead
     python benchmarks/bench_codec.py speed      # encode / decode frames per second, pose latency, memory
 
@@ -172,5 +173,10 @@ def speed():
 
 if __name__ == "__main__":
     what = [a for a in sys.argv[1:] if not a.startswith("--")] or ["sizes", "access", "speed"]
+    effort = "high" if "--effort" in sys.argv and sys.argv[sys.argv.index("--effort") + 1] == "high" else "default"
+    what = [w for w in what if w != effort]
     for w in what:
-        {"sizes": sizes, "access": access, "speed": speed}[w]()
+        if w == "sizes":
+            sizes(EncoderSettings(effort=effort))
+        else:
+            {"access": access, "speed": speed}[w]()
