@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 import sys
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import multiprocessing
+import signal
 
 __all__ = ["run_tasks", "default_jobs"]
 
@@ -39,6 +40,15 @@ class _Bar:
             self.bar.close()
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _indexed(job):
+    fn, i, task = job
+    return i, fn(task)
+
+
 def run_tasks(fn, tasks: list, jobs: int | None = None, desc: str = "", progress: bool | None = None):
     """``fn(task)`` for every task; returns ``(results in task order with None for unfinished,
     interrupted)``. ``jobs`` processes (default: all cores; 1 runs in this process)."""
@@ -54,19 +64,14 @@ def run_tasks(fn, tasks: list, jobs: int | None = None, desc: str = "", progress
                 results[i] = fn(t)
                 bar.update()
         else:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-                pending = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
+            # workers ignore Ctrl-C; the parent stops them (terminate) and keeps what finished
+            with multiprocessing.get_context().Pool(min(jobs, len(tasks)), initializer=_ignore_sigint) as pool:
                 try:
-                    while pending:
-                        done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                        for fut in done:
-                            i = pending.pop(fut)
-                            results[i] = fut.result()
-                            bar.update()
-                except KeyboardInterrupt:
-                    for fut in pending:
-                        fut.cancel()
-                    pool.shutdown(wait=False, cancel_futures=True)
+                    for i, res in pool.imap_unordered(_indexed, [(fn, i, t) for i, t in enumerate(tasks)]):
+                        results[i] = res
+                        bar.update()
+                except BaseException:
+                    pool.terminate()
                     raise
     except KeyboardInterrupt:
         interrupted = True
