@@ -11,7 +11,6 @@ Prints measured figures; asserts nothing.
 from __future__ import annotations
 
 import csv
-import os
 import sys
 import tempfile
 import time

@@ -90,7 +90,6 @@ class Plan:
     worst_frame: int
     residuals: bool
     stats: dict = field(default_factory=dict)
-    reference: tuple | None = None  # the original's world rotation matrices and positions
     decoded: tuple | None = None  # the motion whose error was measured: (T, J, 4), (T, J, 3)
     bases: dict = field(default_factory=dict)  # chart bases stored: {index in rot_joints: float32 quaternion}
 
@@ -260,7 +259,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
     else:
         lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
-    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats, (world_m, world[1]))
+    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats)
     plan.bases = basis_quats
     # the final check, on the motion rebuilt from the chosen streams exactly as decoded
     if settings.residuals:  # the lattice decodes the same whatever the keys: err stands

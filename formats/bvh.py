@@ -14,7 +14,6 @@ Conventions (the common reading of the format, as Blender and MotionBuilder use 
 from __future__ import annotations
 
 import itertools
-import os
 from pathlib import Path
 
 import numpy as np

@@ -29,9 +29,7 @@ from ..codec import quat
 from ..codec.clip import Clip, nominal_rate
 from ..codec.encoder import EncoderSettings, Plan, basis_matrix, chunk_streams, plan_encoding
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
-from ..codec.kinematics import forward_kinematics
 from ..codec.lattice import dequantize
-from ..codec.metrics import shell_from_world
 from ..codec.skeleton import Skeleton
 from ..codec.streams import join
 from ..codec.units import Unit

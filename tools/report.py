@@ -25,7 +25,7 @@ import zstandard
 from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
-from ..codec.metrics import ACL_SHELL_MM, _world_points, shell_errors
+from ..codec.metrics import _world_points, shell_errors
 from ..codec import quat
 from ..formats.atomic import atomic_writer
 from ..formats.container import Archive, encode_clip, write_archive
