@@ -30,6 +30,8 @@ def read_text(path) -> tuple[Path, str]:
         raise ParseError("the file is empty", str(p))
     if b"\0" in data[:4096]:
         raise ParseError("the file is binary, not text", str(p))
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark, as some Windows tools write
+        data = data[3:]
     try:
         return p, data.decode("utf-8")
     except UnicodeDecodeError:

@@ -44,6 +44,17 @@ def test_good_file_reads_with_crlf_and_tabs(tmp_path):
     assert read_bvh(write(tmp_path, mixed, "m.bvh")).frame_count == 2
 
 
+def test_byte_order_mark_and_joint_names_with_spaces(tmp_path):
+    from mocodec.formats.bvh import write_bvh
+
+    text = GOOD.replace("JOINT Spine", "JOINT Lower Spine")
+    clip = read_bvh(write(tmp_path, b"\xef\xbb\xbf" + text.encode()))
+    assert clip.skeleton.names == ("Hips", "Lower Spine")
+    back = read_bvh(write_bvh(clip, tmp_path / "out.bvh"))
+    assert back.skeleton.names == clip.skeleton.names
+    np.testing.assert_allclose(back.translations, clip.translations)
+
+
 BAD_BVH = [
     ("empty", "", "empty", None),
     ("blank", "  \n\n", "empty", None),
