@@ -17,7 +17,7 @@ from .errors import InvalidParameterError
 from .keyframes import METHODS, select_keyframes
 from .kinematics import forward_kinematics
 from .lattice import Quantized, basis_for, dequantize, quantize
-from .metrics import ACL_SHELL_MM, matrix_columns, shell_from_world
+from .metrics import ACL_SHELL_MM, matrix_columns, shell_from_world, shell_worst
 from .streams import join, split
 
 __all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD"]
@@ -226,9 +226,8 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     bound = settings.max_error_mm / mm
     shell = settings.shell_mm / mm
     world = forward_kinematics(sk, clip.rotations, clip.translations)
-    world_m = matrix_columns(world[0])  # the original's rotation matrices, computed once
-    world_m_jm = np.swapaxes(world_m, 2, 3)  # joint-major views, to compare with quantize's
-    world_p_jm = np.swapaxes(world[1], 0, 1)
+    world_r_jm = np.ascontiguousarray(np.swapaxes(world[0], 0, 1))  # joint-major, as quantize's
+    world_p_jm = np.ascontiguousarray(np.swapaxes(world[1], 0, 1))
     lever = levers(sk, shell)
     rot_joints, tr_joints = _coded_tracks(clip, 0.01 * bound, lever)
     const_rot = clip.rotations[0].copy()
@@ -247,7 +246,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
 
     def check(lat, keys, residuals):
         if residuals:  # every frame decodes to its lattice value: quantize's own FK is the decoder's
-            return shell_from_world(world_m_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, shell).T
+            return shell_worst(world_r_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, shell).T
         r, t = rebuild(lat, keys, starts, frames, residuals, const_rot, const_tr)
         return _measure(sk, world, r, t, shell)
 

@@ -127,3 +127,30 @@ def shell_from_world(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
             sq = d * d if sq is None else sq + d * d
         worst = sq if worst is None else np.maximum(worst, sq)
     return np.sqrt(worst)
+
+
+def shell_worst(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
+    """Like `shell_from_world` (quaternions ``(..., 4)`` and positions ``(..., 3)``), but exact
+    only where a bone-frame could be the worst: elsewhere it holds a cheap upper bound that is
+    below the true maximum. ``max`` and ``argmax`` of the result are exact; the encoder's bound
+    check needs nothing else.
+
+    The bound: a vertex moves by at most ``|ΔR v| + |Δp| <= 2 shell sin(θ/2) + |Δp|``, with θ the
+    angle between the two rotations, ``sin(θ/2) = sqrt(1 - (qa·qb)²)``.
+    """
+    dot = np.abs(np.einsum("...k,...k->...", wra, wrb))
+    dp = wpa - wpb
+    upper = 2.0 * shell * np.sqrt(np.maximum(0.0, 1.0 - dot * dot)) + np.sqrt(np.einsum("...k,...k->...", dp, dp))
+    out = upper.copy()
+    done = np.zeros(upper.shape, dtype=bool)
+    level = 0.5 * float(upper.max())
+    while True:  # exact where the bound reaches the level; then everything above the exact max
+        todo = (upper >= level) & ~done
+        if todo.any():
+            idx = np.nonzero(todo)
+            out[idx] = shell_from_world(wra[idx], wpa[idx], wrb[idx], wpb[idx], shell)
+            done[idx] = True
+        exact_max = float(out[done].max()) if done.any() else 0.0
+        if not ((upper > exact_max) & ~done).any():
+            return out
+        level = exact_max

@@ -76,3 +76,19 @@ def test_from_euler_matches_scipy(axes):
     ours = quat.from_euler(ang, axes)
     ref = Rotation.from_euler(axes, ang.reshape(-1, len(axes)), degrees=True).as_quat().reshape(20, 3, 4)
     np.testing.assert_allclose(np.abs(np.einsum("...k,...k->...", ours, ref)), 1.0, atol=1e-12)
+
+
+def test_shell_worst_finds_the_exact_maximum():
+    from mocodec.codec.metrics import shell_from_world, shell_worst
+
+    rng = np.random.default_rng(0)
+    for trial in range(10):
+        qa = Rotation.random(2000, random_state=trial).as_quat().reshape(20, 100, 4)
+        noise = Rotation.from_rotvec(rng.normal(scale=10 ** rng.uniform(-5, -1), size=(2000, 3))).as_quat()
+        qb = quat.mul(qa, noise.reshape(20, 100, 4))
+        pa = rng.normal(size=(20, 100, 3))
+        pb = pa + rng.normal(scale=10 ** rng.uniform(-4, -1), size=pa.shape)
+        exact = shell_from_world(qa, pa, qb, pb, 30.0)
+        fast = shell_worst(qa, pa, qb, pb, 30.0)
+        assert fast.max() == pytest.approx(exact.max(), rel=1e-12) and np.argmax(fast) == np.argmax(exact)
+        assert (fast >= exact - 1e-12).all()  # elsewhere an upper bound
