@@ -10,9 +10,9 @@ from ._text import check_input
 from .acclaim import read_amc
 from .bvh import read_bvh
 
-__all__ = ["load_clip", "MOCAP_SUFFIXES", "find_mocap_files"]
+__all__ = ["load_clip", "load_motion", "MOCAP_SUFFIXES", "find_mocap_files"]
 
-MOCAP_SUFFIXES = (".bvh", ".amc")
+MOCAP_SUFFIXES = (".bvh", ".amc", ".c3d")
 
 
 def load_clip(path, *, asf=None, fps: float | None = None, units: str | None = None) -> Clip:
@@ -25,6 +25,10 @@ def load_clip(path, *, asf=None, fps: float | None = None, units: str | None = N
     """
     p = check_input(path)
     suffix = p.suffix.lower()
+    if suffix == ".c3d":
+        raise InvalidParameterError(
+            f"{p}: C3D holds marker points without a skeleton; `mocodec info` reads it, but encoding, "
+            "keyframes and reports need a skeletal clip (BVH or ASF/AMC)")
     if suffix == ".bvh":
         if asf is not None:
             raise InvalidParameterError(f"{p}: --asf applies to AMC files only")
@@ -44,3 +48,13 @@ def find_mocap_files(paths) -> list[Path]:
         else:
             out.append(p)
     return out
+
+
+def load_motion(path, *, asf=None, fps: float | None = None, units: str | None = None):
+    """A `Clip` for BVH and AMC files, a `Markers` clip for C3D files."""
+    p = check_input(path)
+    if p.suffix.lower() == ".c3d":
+        from .c3d import read_c3d
+
+        return read_c3d(p)
+    return load_clip(p, asf=asf, fps=fps, units=units)

@@ -17,7 +17,9 @@ from pathlib import Path
 from ..codec.errors import MocodecError
 from ..formats.load import load_clip
 from . import codec_cmd, keyframes_cmd, report
-from .info import clip_info, format_clip_info
+from ..codec.markers import Markers
+from ..formats.load import load_motion
+from .info import clip_info, format_clip_info, format_markers_info, markers_info
 
 __all__ = ["main", "build_parser"]
 
@@ -44,8 +46,13 @@ def cmd_info(args) -> int:
             info = codec_cmd.container_info(path)
             texts.append(codec_cmd.format_container_info(info))
         else:
-            info = clip_info(read_input(args, path), path=str(path))
-            texts.append(format_clip_info(info))
+            motion = load_motion(path, asf=args.asf, fps=args.fps, units=args.units)
+            if isinstance(motion, Markers):
+                info = markers_info(motion, path=str(path))
+                texts.append(format_markers_info(info))
+            else:
+                info = clip_info(motion, path=str(path))
+                texts.append(format_clip_info(info))
         infos.append(info)
     if args.json:
         print(json.dumps(infos[0] if len(infos) == 1 else infos, indent=2, default=float))
@@ -99,9 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     p = sub.add_parser("info", help="describe mocap files: skeleton, frames, rate, units, tracks",
-                       description="Describe mocap files (BVH, ASF/AMC): skeleton, frames, rate, duration, units, tracks; "
+                       description="Describe mocap files (BVH, ASF/AMC, C3D): skeleton or markers, frames, rate, duration, units, tracks; "
                                    "or .mch5 files: clips, sizes, ratios, settings.")
-    p.add_argument("files", nargs="+", metavar="FILE", help="BVH, AMC or .mch5 files")
+    p.add_argument("files", nargs="+", metavar="FILE", help="BVH, AMC, C3D or .mch5 files")
     add_input_options(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text (one object per file)")
     p.set_defaults(run=cmd_info)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..codec.clip import Clip
 from ..codec.kinematics import skeleton_height
 
-__all__ = ["clip_info", "format_clip_info"]
+__all__ = ["clip_info", "format_clip_info", "markers_info", "format_markers_info"]
 
 
 def clip_info(clip: Clip, path: str = "") -> dict:
@@ -55,3 +55,30 @@ def format_clip_info(info: dict) -> str:
         f"{info['translation_tracks']} translation ({info['constant_translation_tracks']} constant)",
     ]
     return "\n".join(lines)
+
+
+def markers_info(markers, path: str = "") -> dict:
+    """A JSON-ready description of a marker clip (C3D)."""
+    return {
+        "path": path,
+        "name": markers.name,
+        "kind": "markers",
+        "frame_count": markers.frame_count,
+        "fps": markers.fps,
+        "exact_fps": 1.0 / markers.frame_time,
+        "duration_s": (markers.frame_count - 1) / markers.fps,
+        "units": markers.unit.name,
+        "marker_count": markers.marker_count,
+        "labels": list(markers.labels),
+        "missing_fraction": markers.missing_fraction,
+    }
+
+
+def format_markers_info(info: dict) -> str:
+    return "\n".join([
+        f"{info['path'] or info['name']}",
+        f"  frames      {info['frame_count']} at {info['fps']:g} Hz, {info['duration_s']:.3f} s",
+        f"  markers     {info['marker_count']} (no skeleton), e.g. {', '.join(info['labels'][:4])}",
+        f"  units       {info['units']}",
+        f"  missing     {100 * info['missing_fraction']:.1f} % of marker samples",
+    ])

@@ -1,0 +1,150 @@
+"""C3D (optical marker data) reading: 3D points, no hierarchy.
+
+The parts of the format mocodec reads (C3D.org's "The C3D File Format User Guide"):
+
+- 512-byte blocks. Block 1 is the header: byte 0 the first parameter block, word 2 the number of
+  points, word 3 the analog values per frame, words 4-5 the first and last frame, words 7-8 the
+  scale (negative: float data), word 9 the first data block, words 11-12 the frame rate.
+- The parameter section: byte 3 of its first block names the processor (84 Intel, 85 DEC,
+  86 MIPS), which fixes byte order and float format. Records: name length, group or parameter
+  id, name, offset to the next record; parameters then carry a type, dimensions and data.
+  ``POINT:LABELS``, ``POINT:UNITS``, ``POINT:SCALE`` and ``POINT:DATA_START`` are used.
+- Data: per frame, X Y Z and a residual word per point (float32, or int16 times the scale),
+  then the analog samples, which are skipped. A negative residual marks the point missing: NaN.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from ..codec.errors import ParseError
+from ..codec.markers import Markers
+from ..codec.units import UNITS, Unit
+from ._text import check_input
+
+__all__ = ["read_c3d"]
+
+BLOCK = 512
+
+
+def _dec_to_ieee(raw: np.ndarray) -> np.ndarray:
+    """VAX F-floats (DEC processors) to IEEE float32: swap the 16-bit halves, divide by 4."""
+    words = raw.view("<u2").reshape(-1, 2)[:, ::-1].copy()
+    return words.view("<f4").reshape(raw.shape) / 4.0
+
+
+def _parameters(data: bytes, start: int, order: str, path: str) -> dict:
+    """{(GROUP, PARAM): value} of the parameter section starting at byte ``start``."""
+    groups: dict[int, str] = {}
+    params: list[tuple[int, str, object]] = []
+    pos = start + 4
+    end = len(data)
+    while pos + 2 <= end:
+        nchars = abs(struct.unpack_from("b", data, pos)[0])
+        ident = struct.unpack_from("b", data, pos + 1)[0]
+        if nchars == 0 or ident == 0:
+            break
+        name = data[pos + 2 : pos + 2 + nchars].decode("latin-1").strip().upper()
+        here = pos + 2 + nchars
+        if here + 2 > end:
+            raise ParseError("the parameter section ends inside a record", path)
+        offset = struct.unpack_from(order + "h", data, here)[0]
+        body = here + 2
+        if ident < 0:
+            groups[-ident] = name
+        else:
+            kind = struct.unpack_from("b", data, body)[0]
+            ndims = data[body + 1]
+            dims = list(data[body + 2 : body + 2 + ndims])
+            vstart = body + 2 + ndims
+            count = int(np.prod(dims)) if dims else 1
+            size = abs(kind) if kind in (-1, 1, 2, 4) else 0
+            if size == 0 or vstart + count * size > end:
+                raise ParseError(f"parameter {name!r} has an invalid type or runs past the file", path)
+            raw = data[vstart : vstart + count * size]
+            if kind == -1:
+                if ndims >= 2:
+                    width = dims[0]
+                    value = ([raw[i : i + width].decode("latin-1").strip() for i in range(0, len(raw), width)]
+                             if width else [""] * count)
+                else:
+                    value = raw.decode("latin-1").strip()
+            elif kind == 1:
+                value = np.frombuffer(raw, dtype=np.uint8)
+            elif kind == 2:
+                value = np.frombuffer(raw, dtype=order + "i2")
+            else:
+                value = np.frombuffer(raw, dtype=order + "f4")
+            params.append((ident, name, value))
+        if offset == 0:
+            break
+        pos = here + offset
+    return {(groups.get(g, "?"), n): v for g, n, v in params}
+
+
+def read_c3d(path) -> Markers:
+    """Read the 3D points of a C3D file into `Markers` (analog channels are skipped).
+
+    Raises ParseError for a file that is not C3D, a parameter section that does not parse, or
+    data shorter than the header claims (the claimed frame count is never allocated unless the
+    file holds it).
+    """
+    p = check_input(path)
+    spath = str(p)
+    data = p.read_bytes()
+    if len(data) < BLOCK:
+        raise ParseError("shorter than one 512-byte C3D header block", spath)
+    if data[1] != 0x50:
+        raise ParseError("not a C3D file (byte 2 of the header is not 0x50)", spath)
+    pblock = data[0]
+    pstart = (pblock - 1) * BLOCK
+    if pblock < 1 or pstart + 4 > len(data):
+        raise ParseError("the header points to a parameter section past the end of the file", spath)
+    processor = data[pstart + 3]
+    if processor not in (84, 85, 86):
+        raise ParseError(f"unknown processor type {processor} in the parameter section (84, 85 or 86 expected)", spath)
+    order = ">" if processor == 86 else "<"
+    points, analog, first, last = struct.unpack_from(order + "hhHH", data, 2)
+    scale_raw = np.frombuffer(data[12:16], dtype=order + "f4")
+    rate_raw = np.frombuffer(data[20:24], dtype=order + "f4")
+    if processor == 85:
+        scale_raw, rate_raw = _dec_to_ieee(scale_raw.copy()), _dec_to_ieee(rate_raw.copy())
+    scale, rate = float(scale_raw[0]), float(rate_raw[0])
+    data_block = struct.unpack_from(order + "H", data, 16)[0]
+    params = _parameters(data, pstart, order, spath)
+    if ("POINT", "DATA_START") in params:
+        data_block = int(np.asarray(params[("POINT", "DATA_START")]).reshape(-1)[0]) & 0xFFFF
+    if points < 0 or analog < 0 or last < first:
+        raise ParseError(f"header counts are invalid (points {points}, analog {analog}, frames {first}-{last})", spath)
+    if not np.isfinite(rate) or rate <= 0:
+        raise ParseError(f"frame rate {rate!r} in the header is not a positive number", spath)
+    frames = last - first + 1
+    is_float = scale < 0
+    value = 4 if is_float else 2
+    frame_bytes = (4 * points + analog) * value
+    offset = (data_block - 1) * BLOCK
+    if data_block < 1 or offset > len(data):
+        raise ParseError("the data section starts past the end of the file", spath)
+    held = (len(data) - offset) // frame_bytes if frame_bytes else frames
+    if held < frames:
+        raise ParseError(f"the header claims {frames} frames but the file holds {held} (truncated?)", spath)
+    if points == 0:
+        raise ParseError("the file holds no 3D points", spath)
+    raw = np.frombuffer(data, dtype=order + ("f4" if is_float else "i2"), count=frames * frame_bytes // value, offset=offset)
+    if is_float and processor == 85:
+        raw = _dec_to_ieee(raw.copy())
+    block = raw.reshape(frames, -1)[:, : 4 * points].reshape(frames, points, 4).astype(np.float64)
+    if not is_float:
+        block[..., :3] *= abs(scale)
+    residual = block[..., 3]
+    pos = block[..., :3].copy()
+    pos[residual < 0] = np.nan
+    pos[~np.isfinite(pos).all(axis=-1)] = np.nan
+    labels = params.get(("POINT", "LABELS"), [])
+    labels = list(labels) if isinstance(labels, list) else []
+    labels = (labels + [f"point{i + 1}" for i in range(len(labels), points)])[:points]
+    units = str(params.get(("POINT", "UNITS"), "mm") or "mm").strip().lower()
+    unit = UNITS.get(units, Unit(units or "mm", 0.001))
+    return Markers(pos, tuple(labels), 1.0 / rate, unit, name=p.stem)
