@@ -74,7 +74,7 @@ def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.n
         _planes(np.diff(keys).reshape(-1, 1)),
         _planes(np.asarray(refs).reshape(1, -1)),
         _planes(key_stream),
-        _planes(resid) if resid.size else b"",
+        _planes(resid) if resid.shape[0] else b"",  # present whenever N > 0, even with no columns
     ]
     return b"".join(parts)
 

@@ -127,6 +127,18 @@ def test_tiny_clips(tmp_path, frames):
     assert back.frame_count == frames and shell_mm(clip, back).max() <= 0.1
 
 
+@pytest.mark.parametrize("settings", [EncoderSettings(), EncoderSettings(residuals=False),
+                                      EncoderSettings(keyframes=3), EncoderSettings(keyframe_ratio=0.5)])
+def test_a_still_clip_codes_no_tracks(data_dir, tmp_path, settings):
+    clip = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
+    still = clip.with_motion(np.repeat(clip.rotations[:1], 50, 0), np.repeat(clip.translations[:1], 50, 0))
+    back, path = roundtrip(still, settings, tmp_path)
+    assert shell_mm(still, back).max() <= 1e-9
+    with Archive(path) as a:
+        meta = a.info(a.names[0])
+    assert meta["rotation_joints"] == [] and meta["translation_joints"] == []
+
+
 def test_bad_settings_and_clips():
     for bad in (0, -1, float("nan"), float("inf")):
         with pytest.raises(InvalidParameterError):
