@@ -183,6 +183,21 @@ def test_cli_encode_decode_info(data_dir, tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["frame_count"] == 20
 
 
+def test_cli_folders_in_and_out(data_dir, tmp_path, capsys):
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("dataset-1_bow_angry_001.bvh", "dataset-1_run_normal_001.bvh"):
+        (src / name).write_bytes((data_dir / "bandai_namco" / name).read_bytes())
+    (src / "markers.c3d").write_bytes((data_dir / "c3d/Vicon.c3d").read_bytes())  # skipped: no skeleton
+    out = tmp_path / "all.mch5"
+    assert main(["encode", str(src), str(out), "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["clips"]) == 2
+    folder = tmp_path / "out"
+    folder.mkdir()
+    assert main(["decode", str(out), str(folder)]) == 0
+    assert sorted(p.name for p in folder.iterdir()) == ["dataset-1_bow_angry_001.bvh", "dataset-1_run_normal_001.bvh"]
+
+
 def test_cli_never_overwrites_inputs_or_leaves_half_files(data_dir, tmp_path, capsys):
     src = data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh"
     out = tmp_path / "a.mch5"

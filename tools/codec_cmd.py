@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 import time
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from ..codec.keyframes import METHODS
 from ..formats.atomic import refuse_overwrite_input
 from ..formats.bvh import write_bvh
 from ..formats.container import SUFFIX, Archive, encode_clip, write_archive
+from ..formats.load import find_mocap_files
+from .parallel import ProgressBar
 
 __all__ = ["parse_length_mm", "add_parsers", "is_container", "container_info", "format_container_info"]
 
@@ -77,20 +80,28 @@ def encode_row(clip, enc, seconds: float, source_bytes: int | None) -> dict:
 def cmd_encode(args) -> int:
     from .cli import read_input
 
-    *inputs, out = args.paths
-    if not inputs:
+    *given, out = args.paths
+    if not given:
         raise InvalidParameterError("give at least one input file and then the output file")
     if Path(out).suffix.lower() != SUFFIX:
         raise InvalidParameterError(f"{out}: the output must be a {SUFFIX} file (the last path is the output)")
+    # folders contribute their BVH and AMC files (C3D holds no skeleton); a file named is kept
+    named = {str(Path(g)) for g in given}
+    inputs = [p for p in find_mocap_files(given) if p.suffix.lower() != ".c3d" or str(p) in named]
+    if not inputs:
+        raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, given)))
     refuse_overwrite_input(out, inputs)
     settings = settings_from_args(args)
     encoded, rows = [], []
+    bar = ProgressBar(len(inputs), "encode", len(inputs) > 1 and sys.stderr.isatty())
     for path in inputs:
         clip = read_input(args, path)
         t = time.perf_counter()
         enc = encode_clip(clip, settings, source={"file": Path(path).name, "bytes": Path(path).stat().st_size})
         rows.append(encode_row(clip, enc, time.perf_counter() - t, Path(path).stat().st_size))
         encoded.append(enc)
+        bar.update()
+    bar.close()
     write_archive(out, encoded)
     total = Path(out).stat().st_size
     if args.json:
@@ -127,9 +138,11 @@ def _pick_clip(archive: Archive, name: str | None) -> str:
 
 def cmd_decode(args) -> int:
     src, out = args.input, args.output
+    if Path(out).is_dir():
+        return _decode_all(src, Path(out), args)
     refuse_overwrite_input(out, [src])
     if Path(out).suffix.lower() != ".bvh":
-        raise InvalidParameterError(f"{out}: decode writes BVH; give an output ending in .bvh")
+        raise InvalidParameterError(f"{out}: decode writes BVH; give an output ending in .bvh, or a folder for every clip")
     a, b = parse_frames(args.frames)
     t = time.perf_counter()
     with Archive(src) as arc:
@@ -142,6 +155,28 @@ def cmd_decode(args) -> int:
         print(json.dumps(row, indent=2))
     else:
         print(f"{name}: decoded {clip.frame_count} frames in {seconds:.3f} s, wrote {out}")
+    return 0
+
+
+def _decode_all(src, folder: Path, args) -> int:
+    """Every clip of ``src`` (or the one --clip names) as ``folder/<clip>.bvh``."""
+    a, b = parse_frames(args.frames)
+    rows = []
+    with Archive(src) as arc:
+        names = [args.clip] if args.clip else arc.names
+        for name in names:
+            out = folder / f"{name}.bvh"
+            refuse_overwrite_input(out, [src])
+            t = time.perf_counter()
+            clip = arc.decode(name, a, b)
+            seconds = time.perf_counter() - t
+            write_bvh(clip, out)
+            rows.append({"clip": name, "output": str(out), "frames": clip.frame_count, "decode_seconds": seconds})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        for r in rows:
+            print(f"{r['clip']}: decoded {r['frames']} frames in {r['decode_seconds']:.3f} s, wrote {r['output']}")
     return 0
 
 
@@ -174,7 +209,8 @@ def add_parsers(sub, add_input_options) -> None:
                        description="Compress BVH or ASF/AMC clips into one .mch5 file. Every joint of every frame "
                                    "is guaranteed within the error bound (ACL's metric: virtual vertices 3 cm "
                                    "along each joint's axes, object space).")
-    p.add_argument("paths", nargs="+", metavar="PATH", help="input files, then the output .mch5 (several inputs make an archive)")
+    p.add_argument("paths", nargs="+", metavar="PATH",
+                   help="input files or folders (searched for BVH and AMC), then the output .mch5; several clips make an archive")
     p.add_argument("--max-error", default="0.1mm", metavar="VALUE[mm|cm|m]",
                    help="the error bound (default: 0.1mm, ACL's 0.01 cm target; a bare number is mm)")
     g = p.add_mutually_exclusive_group()
@@ -198,8 +234,9 @@ def add_parsers(sub, add_input_options) -> None:
                        description="Decode a clip of a .mch5 file, whole or a frame range, to BVH with the source's "
                                    "skeleton and channel layout.")
     p.add_argument("input", metavar="IN.mch5")
-    p.add_argument("output", metavar="OUT.bvh")
-    p.add_argument("--clip", default=None, metavar="NAME", help="which clip of an archive (default: the only one)")
+    p.add_argument("output", metavar="OUT.bvh|DIR", help="a BVH file, or an existing folder to get every clip as <clip>.bvh")
+    p.add_argument("--clip", default=None, metavar="NAME",
+                   help="which clip of an archive (default: the only one; every clip when the output is a folder)")
     p.add_argument("--frames", default=None, metavar="A:B", help="frames A to B-1 (default: all)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=cmd_decode)

@@ -7,14 +7,14 @@ import sys
 import multiprocessing
 import signal
 
-__all__ = ["run_tasks", "default_jobs"]
+__all__ = ["run_tasks", "default_jobs", "ProgressBar"]
 
 
 def default_jobs() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
-class _Bar:
+class ProgressBar:
     """tqdm when installed and stderr is a terminal; else one line per finished task when asked."""
 
     def __init__(self, total: int, desc: str, enabled: bool):
@@ -55,7 +55,7 @@ def run_tasks(fn, tasks: list, jobs: int | None = None, desc: str = "", progress
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     if progress is None:
         progress = sys.stderr.isatty()
-    bar = _Bar(len(tasks), desc, progress)
+    bar = ProgressBar(len(tasks), desc, progress)
     results: list = [None] * len(tasks)
     interrupted = False
     try:
