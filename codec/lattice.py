@@ -181,6 +181,34 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
                      decoded_rotations=dec_rot, decoded_translations=dec_tr, world_rotations=wr, world_positions=wp)
 
 
+def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None) -> np.ndarray:
+    """One chunk's decoded rotations, component-major: ``(R, 4, L)`` from integers ``n (R, 3, L)``
+    and the chunk's references ``(R, 3)``. The same formulas as `dequantize`, laid out so that
+    every operation runs over contiguous rows (the decoder's hot path)."""
+    s = rot_steps[:, None]
+    p = n * s[:, None]  # (R, 3, L) MRP in chart coordinates
+    pr = ref_ints * s  # (R, 3)
+    if rot_bases is not None:
+        idx = np.nonzero(~np.all(rot_bases == np.eye(3), axis=(1, 2)))[0]
+        if idx.size:
+            B = rot_bases[idx]
+            p[idx] = np.matmul(B, p[idx])
+            pr[idx] = np.einsum("rij,rj->ri", B, pr[idx])
+    ref = quat.from_mrp(pr)  # (R, 4)
+    rx, ry, rz, rw = (ref[:, k : k + 1] for k in range(4))
+    px, py, pz = p[:, 0], p[:, 1], p[:, 2]
+    sq = px * px + py * py + pz * pz
+    inv = 1.0 / (1.0 + sq)
+    two = 2.0 * inv
+    qx, qy, qz, qw = px * two, py * two, pz * two, (1.0 - sq) * inv
+    out = np.empty((n.shape[0], 4, n.shape[2]))
+    out[:, 0] = rw * qx + rx * qw + ry * qz - rz * qy
+    out[:, 1] = rw * qy - rx * qz + ry * qw + rz * qx
+    out[:, 2] = rw * qz + rx * qy - ry * qx + rz * qw
+    out[:, 3] = rw * qw - rx * qx - ry * qy - rz * qz
+    return out
+
+
 def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts, rot_bases=None):
     """Decoded local rotations ``(T, R, 4)`` and translations ``(T, P, 3)`` of the coded tracks."""
     frames = rot_ints.shape[0]

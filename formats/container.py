@@ -29,7 +29,7 @@ from ..codec import quat
 from ..codec.clip import Clip, nominal_rate
 from ..codec.encoder import EncoderSettings, Plan, basis_matrix, chunk_streams, plan_encoding
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
-from ..codec.lattice import dequantize
+from ..codec.lattice import dequantize_joint_major
 from ..codec.skeleton import Skeleton
 from ..codec.streams import join
 from ..codec.units import Unit
@@ -334,22 +334,29 @@ class _ClipDecoder:
         R, P = self.rot_joints.size, self.tr_joints.size
         if L != end - self.starts[c] or ks.shape[1] != self.cols or refs.size != 3 * R:
             raise CorruptDataError(f"{what}, chunk {c}: sizes do not match the clip's metadata")
-        if rs.shape[0] == 0 and keys.size < L:
-            rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
-        ints = join(ks, rs, keys, L)
-        rot_i = ints[:, : 3 * R].reshape(L, R, 3)
-        tr_i = ints[:, 3 * R :].reshape(L, P, 3)
-        rot, tr = dequantize(self.rot_steps, refs.reshape(1, R, 3), rot_i, self.tr_steps, tr_i, self._zero, self.bases)
+        if keys.size == L:  # every frame a key: integrate the second differences column by column
+            d = ks.T  # (C, L), contiguous: the planes are column-major
+            ints = np.empty_like(d)
+            ints[:, :1] = d[:, :1]
+            if L > 1:
+                ints[:, 1:] = d[:, :1] + np.cumsum(np.cumsum(d[:, 1:], axis=1), axis=1)
+        else:
+            if rs.shape[0] == 0:
+                rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
+            ints = np.ascontiguousarray(join(ks, rs, keys, L).T)
         if out is None:
             out = (np.empty((L,) + self.const_rot.shape), np.empty((L,) + self.const_tr.shape))
         out_r, out_t = out
-        if self.rot_joints.size == self.const_rot.shape[0]:
-            out_r[:] = rot
-        else:
+        if R < self.const_rot.shape[0]:
             out_r[:, self._uncoded_r] = self.const_rot[self._uncoded_r]
-            out_r[:, self.rot_joints] = rot
-        out_t[:, self._uncoded_t] = self.const_tr[self._uncoded_t]
-        out_t[:, self.tr_joints] = tr
+        if R:
+            rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, L), self.bases)
+            out_r[:, self.rot_joints] = rot.transpose(2, 0, 1)
+        if self._uncoded_t.size:
+            out_t[:, self._uncoded_t] = self.const_tr[self._uncoded_t]
+        if P:
+            tr = ints[3 * R :].reshape(P, 3, L) * self.tr_steps[:, None, None]
+            out_t[:, self.tr_joints] = tr.transpose(2, 0, 1)
         return out_r, out_t
 
     def clip(self, rotations, translations, name: str, first: int = 0) -> Clip:

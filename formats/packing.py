@@ -60,11 +60,13 @@ def _read_planes(buf: memoryview, pos: int, rows: int, cols: int) -> tuple[np.nd
         raise CorruptDataError(f"chunk payload has an invalid plane width {width}")
     if pos + width * count > len(buf):
         raise CorruptDataError("chunk payload is shorter than its header says")
-    u = np.zeros(count, dtype=np.uint64)
-    for i in range(width):
-        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.uint64) << np.uint64(8 * i)
+    u = np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.int64)
+    pos += count
+    for i in range(1, width):  # at most 32 bits: int64 holds them unsigned
+        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.int64) << (8 * i)
         pos += count
-    return unzigzag(u).reshape(cols, rows).T, pos
+    signed = (u >> 1) ^ -(u & 1)  # zigzag inverse
+    return signed.reshape(cols, rows).T, pos  # a view: the block is column-major
 
 
 def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.ndarray, resid: np.ndarray) -> bytes:
