@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from . import quat
 from .errors import InvalidParameterError
@@ -121,8 +122,6 @@ def chart_bases(rotations: np.ndarray, rot_joints: np.ndarray):
         b = basis_for(quat.to_mrp(q))
         if b is None:
             continue
-        from scipy.spatial.transform import Rotation
-
         bq = Rotation.from_matrix(b).as_quat().astype(np.float32)
         stored[i] = bq
         mats[i] = basis_matrix(bq)

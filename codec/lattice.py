@@ -33,7 +33,7 @@ class Quantized:
 
     Attributes (time-major views, made on first use from the joint-major arrays `quantize`
     builds, so the encoder's many trial passes never pay for the transposes):
-        rot_joints: ``(R,)`` joints with coded rotations; rot_steps ``(R,)`` radians.
+        rot_joints: ``(R,)`` joints with coded rotations; rot_steps ``(R,)`` in MRP units.
         rot_ref: ``(C, R, 3)`` chunk reference integers; rot_ints ``(T, R, 3)``.
         tr_joints: ``(P,)`` joints with coded translations; tr_steps ``(P,)`` in clip units.
         tr_ints: ``(T, P, 3)``.
