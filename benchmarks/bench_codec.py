@@ -56,7 +56,7 @@ def _encode_one(args):
                        settings.shell_mm / clip.unit.mm) * clip.unit.mm
     over = int((err > settings.max_error_mm).sum())
     meta_bytes = len(enc.frames[0])
-    return key, enc.size, enc.size - meta_bytes, file_bytes, float(err.max()), over, seconds, clip.frame_count, enc.meta["keyframe_count"]
+    return enc, key, enc.size, enc.size - meta_bytes, file_bytes, float(err.max()), over, seconds, clip.frame_count, enc.meta["keyframe_count"]
 
 
 def sizes(settings=EncoderSettings(), jobs=2):
@@ -65,7 +65,7 @@ def sizes(settings=EncoderSettings(), jobs=2):
     with ProcessPoolExecutor(jobs) as pool:
         results = list(pool.map(_encode_one, [(k, settings) for k in keys]))
     totals = {}
-    for key, payload, motion, file_bytes, worst, over, seconds, frames, nkeys in results:
+    for _, key, payload, motion, file_bytes, worst, over, seconds, frames, nkeys in results:
         g = key.split("/")[0]
         t = totals.setdefault(g, dict(clips=0, acl=0, payload=0, motion=0, file=0, over=0, worst=0.0, acl_over=0, acl_worst=0.0))
         a = acl[key]
@@ -84,7 +84,23 @@ def sizes(settings=EncoderSettings(), jobs=2):
     for g, t in totals.items():
         print(f"{g:8} {t['clips']:>5} {t['acl']:>10,} {t['file']:>10,} {t['payload']:>10,} {t['file'] / t['acl']:>9.3f} "
               f"{t['payload'] / t['acl']:>9.3f} {t['worst']:>12.4f} {t['over']:>16} {t['acl_worst']:>12.4f} {t['acl_over']:>14}")
+    # the same clips as one archive per set: a skeleton several clips share is stored once
+    with tempfile.TemporaryDirectory() as d:
+        for g, t in totals.items():
+            path = Path(d) / f"{g}.mch5"
+            write_archive(path, [r[0] for r in results if r[1].startswith(g + "/")])
+            data = stored_bytes(path)
+            size = path.stat().st_size
+            print(f"{g:8} as one archive: file {size:,} bytes ({size / t['acl']:.3f} x ACL), data {data:,} "
+                  f"({data / t['acl']:.3f} x ACL)")
     return totals
+
+
+def stored_bytes(path) -> int:
+    """The bytes of the file's datasets: its clips and the skeletons they share."""
+    with Archive(path) as a:
+        f = a._file
+        return sum(ds.size for ds in f["clips"].values()) + sum(ds.size for ds in f.get("skeletons", {}).values())
 
 
 def structure_bytes(path) -> int:
@@ -93,9 +109,15 @@ def structure_bytes(path) -> int:
 
     size = Path(path).stat().st_size
     with h5py.File(path, "r") as f:
-        content = sum(v.nbytes for v in (np.asarray(x) for x in f.attrs.values()))
-        for ds in f["clips"].values():
-            content += ds.nbytes + sum(np.asarray(x).nbytes for x in ds.attrs.values())
+        content = sum(np.asarray(x).nbytes for x in f.attrs.values())
+
+        def count(_, obj):
+            nonlocal content
+            content += sum(np.asarray(x).nbytes for x in obj.attrs.values())
+            if isinstance(obj, h5py.Dataset):
+                content += obj.nbytes
+
+        f.visititems(count)  # /clips and /skeletons
     return size - content
 
 
@@ -104,8 +126,8 @@ def access():
     keys = sorted(k for k in acl if k.startswith("hdm05"))[:20] + sorted(k for k in acl if k.startswith("bandai"))[:20]
     for chunk in (64, 128, 256) if "--quick" not in sys.argv else ():
         with ProcessPoolExecutor(2) as pool:
-            chunked = sum(r[1] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=chunk)) for k in keys]))
-            whole = sum(r[1] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=10**9)) for k in keys]))
+            chunked = sum(r[2] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=chunk)) for k in keys]))
+            whole = sum(r[2] for r in pool.map(_encode_one, [(k, EncoderSettings(chunk_frames=10**9)) for k in keys]))
         print(f"chunks of {chunk:>3} frames: {chunked:,} bytes vs one chunk per clip {whole:,} bytes: +{100 * (chunked / whole - 1):.1f} % "
               f"({len(keys)} clips)")
     # container overhead: one 301-frame clip, then an archive of 100 clips
@@ -123,10 +145,11 @@ def access():
         p = Path(d) / "many.mch5"
         write_archive(p, encs)
         size = p.stat().st_size
-        data = sum(e.size for e in encs)
+        data = stored_bytes(p)  # shared skeletons are stored once, so less than the clips' own
         st = structure_bytes(p)
-        print(f"archive of {len(encs)} clips: file {size:,} bytes, data {data:,}; HDF5 structure {st:,} bytes "
-              f"({100 * st / size:.2f} %), attributes {size - data - st:,}")
+        print(f"archive of {len(encs)} clips: file {size:,} bytes, data {data:,} (clips encoded alone: "
+              f"{sum(e.size for e in encs):,}); HDF5 structure {st:,} bytes ({100 * st / size:.2f} %), "
+              f"attributes {size - data - st:,}")
 
 
 def speed():

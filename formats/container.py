@@ -1,6 +1,7 @@
 """The mocodec container (SPEC.md): HDF5 through h5py, every chunk a zstd frame with a CRC-32.
 
     /                       attrs: format = "mocodec", format_version = 1, writer
+    /skeletons/<id>         uint8 dataset: a skeleton two or more clips share (attr crc32)
     /clips/<name>           uint8 dataset: the clip's zstd frames back to back
         attrs: index        uint64 (C + 1, 4): byte offset, byte length, CRC-32, first frame
                config       JSON: the encoder settings and versions that made the clip
@@ -90,7 +91,9 @@ def pack_meta(meta: dict) -> bytes:
     meta = copy.deepcopy(meta)
     blobs = []
     for outer, key in BINARY_ARRAYS:
-        holder = meta[outer] if outer else meta
+        holder = meta.get(outer, {}) if outer else meta
+        if key not in holder:  # a skeleton frame holds only the skeleton's arrays
+            continue
         dtype = _ARRAY_DTYPE.get(key, "<f8")
         arr = np.asarray(holder[key], dtype=np.float64)
         if key in _ARRAY_WIDTH:
@@ -114,9 +117,9 @@ def unpack_meta(data: bytes, what: str) -> dict:
         meta = json.loads(data[4 : 4 + n])
         pos = 4 + n
         for outer, key in BINARY_ARRAYS:
-            holder = meta[outer] if outer else meta
-            if not isinstance(holder[key], dict):
-                continue  # stored as JSON numbers
+            holder = meta.get(outer, {}) if outer else meta
+            if key not in holder or not isinstance(holder[key], dict):
+                continue  # absent (a skeleton frame, or a clip sharing its skeleton), or JSON numbers
             shape = tuple(holder[key]["shape"])
             dtype = {"f8": "<f8", "f4": "<f4"}[holder[key].get("dtype", "f8")]
             count = int(np.prod(shape)) if shape else 1
@@ -239,12 +242,29 @@ def write_archive(path, clips: list[EncodedClip]) -> dict:
             shared = len(configs) == 1
             if shared:
                 f.attrs["config"] = _fixed(configs.pop())
-            for enc in clips:
+            # a skeleton that two or more clips share is stored once, in /skeletons
+            skeleton_of = [json.dumps(enc.meta["skeleton"], sort_keys=True) for enc in clips]
+            counts: dict = {}
+            for key in skeleton_of:
+                counts[key] = counts.get(key, 0) + 1
+            refs = {key: str(n) for n, key in enumerate(k for k, c in counts.items() if c >= 2)}
+            if refs:
+                sg = f.create_group("skeletons")
+                for key, ref in refs.items():
+                    frame = _compress(pack_meta({"skeleton": json.loads(key)}))
+                    ds = sg.create_dataset(ref, data=np.frombuffer(frame, dtype=np.uint8))
+                    ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
+            for enc, key in zip(clips, skeleton_of):
                 name = _clip_name(enc.name, taken)
-                data = b"".join(enc.frames)
-                offsets = np.cumsum([0] + [len(b) for b in enc.frames[:-1]])
+                frames = enc.frames
+                if key in refs:
+                    meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
+                    meta["skeleton_ref"] = refs[key]
+                    frames = [_compress(pack_meta(meta))] + frames[1:]
+                data = b"".join(frames)
+                offsets = np.cumsum([0] + [len(b) for b in frames[:-1]])
                 index = np.array(
-                    [[o, len(b), zlib.crc32(b), first] for o, b, first in zip(offsets, enc.frames, enc.first_frames)],
+                    [[o, len(b), zlib.crc32(b), first] for o, b, first in zip(offsets, frames, enc.first_frames)],
                     dtype=np.uint64,
                 )
                 ds = g.create_dataset(name, data=np.frombuffer(data, dtype=np.uint8))
@@ -436,6 +456,7 @@ class Archive:
             raise
         self._decoders: dict[str, _ClipDecoder] = {}
         self._datasets: dict = {}
+        self._skeletons: dict = {}
         self._cache: OrderedDict = OrderedDict()
 
     def __enter__(self):
@@ -477,12 +498,34 @@ class Archive:
         if dec is None:
             what = f"{self.path}: clip {name!r}"
             meta = unpack_meta(self._frame(name, 0), what)
+            if "skeleton_ref" in meta and "skeleton" not in meta:
+                meta["skeleton"] = self._shared_skeleton(meta["skeleton_ref"], what)
             dec = _ClipDecoder(_check_meta(meta, what), what)
             _, index, _ = self._dataset(name)
             if index.shape[0] != dec.starts.size + 1:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.starts.size}")
             self._decoders[name] = dec
         return dec
+
+    def _shared_skeleton(self, ref, what: str) -> dict:
+        """A skeleton stored once in /skeletons for the clips that share it (checked, cached)."""
+        hit = self._skeletons.get(str(ref))
+        if hit is not None:
+            return hit
+        group = self._file.get("skeletons")
+        if group is None or str(ref) not in group:
+            raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
+        ds = group[str(ref)]
+        if "crc32" not in ds.attrs:
+            raise FormatError(f"{what}: skeleton {ref!r} has no crc32")
+        frame = ds[()].tobytes()
+        where = f"{self.path}: skeleton {ref!r}"
+        data = _decompress(_verified(frame, int(ds.attrs["crc32"]), where), where)
+        skeleton = unpack_meta(data, where).get("skeleton")
+        if not isinstance(skeleton, dict):
+            raise FormatError(f"{where}: no skeleton in it")
+        self._skeletons[str(ref)] = skeleton
+        return skeleton
 
     def info(self, name: str) -> dict:
         ds, index, _ = self._dataset(name)

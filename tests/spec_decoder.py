@@ -97,7 +97,9 @@ def _metadata(data):
     for outer, key in (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
                        (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"),
         (None, "basis_quaternions")):
-        holder = meta[outer] if outer else meta
+        holder = meta.get(outer, {}) if outer else meta
+        if key not in holder:  # a skeleton frame, or a clip whose skeleton is shared
+            continue
         if not isinstance(holder[key], dict):  # stored as JSON numbers
             width = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3,
                      "basis_quaternions": 4}
@@ -124,6 +126,12 @@ def decode_file(path) -> dict:
             raise SpecError("version")
         for name, ds in f["clips"].items():
             meta = _metadata(_frame(ds, 0))
+            if "skeleton_ref" in meta:  # SPEC 4.1
+                sds = f["skeletons"][meta["skeleton_ref"]]
+                raw = sds[()].tobytes()
+                if zlib.crc32(raw) != int(sds.attrs["crc32"]):
+                    raise SpecError("skeleton crc")
+                meta["skeleton"] = _metadata(zstandard.ZstdDecompressor().decompress(raw))["skeleton"]
             sk = meta["skeleton"]
             J = len(sk["names"])
             T = meta["frame_count"]

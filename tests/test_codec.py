@@ -166,6 +166,30 @@ def test_container_overhead_is_small(data_dir, tmp_path):
     assert (size - enc.size) / size <= 0.10
 
 
+def test_an_archive_stores_a_shared_skeleton_once(data_dir, tmp_path):
+    names = ("HDM_bd_depositFloorR_001_120.amc", "HDM_bd_squat1Reps_001_120.amc")
+    clips = [load_clip(data_dir / "hdm05/amc" / n) for n in names]
+    other = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
+    encoded = [encode_clip(c) for c in (*clips, other)]
+    write_archive(tmp_path / "shared.mch5", encoded)
+    for i, enc in enumerate(encoded):
+        write_archive(tmp_path / f"alone{i}.mch5", [enc])
+    alone = [Archive(tmp_path / f"alone{i}.mch5") for i in range(3)]
+    with Archive(tmp_path / "shared.mch5") as a:
+        assert list(a._file["skeletons"]) == ["0"]  # the HDM05 skeleton; Bandai's is stored with its clip
+        stored = [a._file["clips"][n].size for n in a.names]
+        for name, solo in zip(a.names, alone):
+            want, got = solo.decode(solo.names[0]), a.decode(name)
+            assert got.skeleton.names == want.skeleton.names
+            np.testing.assert_array_equal(got.skeleton.offsets, want.skeleton.offsets)
+            np.testing.assert_array_equal(got.rotations, want.rotations)
+            np.testing.assert_array_equal(got.translations, want.translations)
+    sizes = [solo._file["clips"][solo.names[0]].size for solo in alone]
+    assert stored[0] < sizes[0] and stored[1] < sizes[1] and stored[2] == sizes[2]
+    for solo in alone:
+        solo.close()
+
+
 def test_cli_encode_decode_info(data_dir, tmp_path, capsys):
     src = data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh"
     amc = data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc"

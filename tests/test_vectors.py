@@ -56,6 +56,8 @@ def test_valid_vector_meets_its_bound_against_its_source(path):
         for name in a.names:
             info = a.info(name)
             src = read_bvh(VECTORS / "valid" / f"{'run30' if 'run' in name else 'walk20'}.bvh", units=info["unit"]["name"])
+            if info["frame_count"] == 15:  # the shared-skeleton vector splits run30 in two halves
+                src = src.frames(15, 30) if "second" in name else src.frames(0, 15)
             clip = a.decode(name)
             bound = info["config"]["settings"]["max_error_mm"]
             err = shell_errors(src.skeleton, src.rotations, src.translations, clip.rotations, clip.translations,

@@ -54,6 +54,10 @@ def main():
     valid("run30_keys_only", [(run, EncoderSettings(max_error_mm=5.0, residuals=False, method="uniform"))])
     valid("walk20_1mm_chunks", [(walk, EncoderSettings(max_error_mm=1.0, chunk_frames=8, keyframes=7, method="uniform"))])
     valid("archive_two_clips", [(run, EncoderSettings()), (walk, EncoderSettings(max_error_mm=0.5))])
+    # two clips of one skeleton: it is stored once, in /skeletons
+    first, second = run.frames(0, 15), run.frames(15, 30)
+    object.__setattr__(second, "name", "run30_second_half")
+    shared = valid("archive_shared_skeleton", [(first, EncoderSettings()), (second, EncoderSettings())])
 
     manifest = {}
 
@@ -108,6 +112,20 @@ def main():
             nd.attrs["config"] = attrs["config"]
 
     bad("bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_meta))
+
+    def shared_then(fn):
+        def make(path):
+            shutil.copy(shared, path)
+            with h5py.File(path, "r+") as f:
+                fn(f)
+        return make
+
+    def flip_skeleton(f):
+        ds = f["skeletons"]["0"]
+        ds[5] = ds[5] ^ 0x21
+
+    bad("corrupted_skeleton.mch5", "CorruptDataError", "checksum mismatch", shared_then(flip_skeleton))
+    bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", shared_then(lambda f: f.__delitem__("skeletons")))
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
 
