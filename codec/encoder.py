@@ -222,7 +222,9 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     sk = clip.skeleton
     frames = clip.frame_count
     mm = clip.unit.mm
-    bound = settings.max_error_mm / mm
+    # a hair under the bound: decoders may differ from the encoder's own decode by a few ulps
+    # (SPEC.md 6.4), which must never tip a bone-frame over it
+    bound = settings.max_error_mm / mm * (1.0 - 1e-9)
     shell = settings.shell_mm / mm
     world = forward_kinematics(sk, clip.rotations, clip.translations)
     world_r_jm = np.ascontiguousarray(np.swapaxes(world[0], 0, 1))  # joint-major, as quantize's
@@ -238,7 +240,9 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     bases, basis_quats = chart_bases(clip.rotations, rot_joints)
 
     def lattice_with(rs, ts):
-        return quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts, bases)
+        lat = quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts, bases)
+        _check_range(lat, settings)
+        return lat
 
     def lattice_for(scale):
         return lattice_with(*_steps(scale, lever, rot_joints, tr_joints))
@@ -271,6 +275,20 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     if plan.max_error_mm > settings.max_error_mm:
         raise AssertionError("internal: the plan breaks its own bound")  # never written
     return plan
+
+
+# Stored values are second differences (up to 4 |n|) and spline residuals, zigzagged into at
+# most 32 bits: lattice integers up to 2**28 always fit.
+_LATTICE_LIMIT = 2**28
+
+
+def _check_range(lat: Quantized, settings: EncoderSettings):
+    top = max(int(np.abs(lat.jm_rot_ints).max(initial=0)), int(np.abs(lat.jm_tr_ints).max(initial=0)))
+    if top >= _LATTICE_LIMIT:
+        raise InvalidParameterError(
+            f"max_error {settings.max_error_mm:g} mm is too fine for this clip: its lattice needs "
+            f"{top:,} steps where {_LATTICE_LIMIT:,} is the most a file stores; use a bound at least "
+            f"{settings.max_error_mm * 2 * top / _LATTICE_LIMIT:.2g} mm")
 
 
 # The step scale that lands on the bound is 0.49-0.62 of it on every dev clip measured: start there.

@@ -15,8 +15,9 @@ Translations (joints whose translation changes) are quantized the same way, clos
 the target is the local translation that puts the joint at its original world position given
 the parent's decoded transform, ``T*_j = Ŵ_p⁻¹ (P_j - P̂_p)``, and ``n = round(T* / s)``.
 
-MRP of sign-continuous quaternions cover every rotation short of a full turn from the chunk's
-reference, as the rotation vector would, at the cost of a division instead of ``atan2``/``sin``.
+Every rotation is coded as the shorter of ``q, -q`` (w >= 0), whose MRP has norm at most 1:
+rotations up to 180 degrees from the chunk's reference, at the cost of a division instead of
+``atan2``/``sin``, and integers bounded by ``1 / step`` however far a joint spins in a chunk.
 """
 
 from __future__ import annotations
@@ -99,12 +100,13 @@ def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
     return np.cumsum(idx)
 
 
-def _sign_continuous_chunks(q: np.ndarray, chunk: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Joint-major ``(n, T, 4)`` already continuous in time: flip whole chunks so that w >= 0 at
-    every chunk's first frame."""
-    first_w = q[:, starts, 3]  # (n, C)
-    flip = np.where(first_w < 0, -1.0, 1.0)[:, chunk]  # (n, T)
-    return q * flip[..., None]
+def _shortest(q: np.ndarray) -> np.ndarray:
+    """``q`` or ``-q``, whichever has w >= 0: its MRP then has norm <= 1 (at most 180 degrees),
+    so the lattice integers stay within 1 / step however far a joint turns within a chunk (a
+    spin of several turns would send a sign-continuous MRP to infinity). Where the motion
+    crosses 180 degrees from the chunk's reference the integers jump to the other side; the
+    decoder restores the sign continuity (`dequantize_joint_major`)."""
+    return np.where(q[..., 3:] < 0, -q, q)
 
 
 def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints, rot_steps,
@@ -151,7 +153,7 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
             first = np.where(first[..., 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
             a = np.round(to_chart(quat.to_mrp(first)) / steps)  # (n, C, 3)
             ref = quat.from_mrp(from_chart(a * steps))[:, chunk]  # (n, T, 4)
-            rel = _sign_continuous_chunks(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
+            rel = _shortest(quat.mul(quat.conj(ref), target))
             n = np.round(to_chart(quat.to_mrp(rel)) / steps)
             rot_ref[cols] = a
             rot_ints[cols] = n
@@ -183,30 +185,52 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
 
 def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None) -> np.ndarray:
     """One chunk's decoded rotations, component-major: ``(R, 4, L)`` from integers ``n (R, 3, L)``
-    and the chunk's references ``(R, 3)``. The same formulas as `dequantize`, laid out so that
-    every operation runs over contiguous rows (the decoder's hot path)."""
-    s = rot_steps[:, None]
-    p = n * s[:, None]  # (R, 3, L) MRP in chart coordinates
-    pr = ref_ints * s  # (R, 3)
-    if rot_bases is not None:
-        idx = np.nonzero(~np.all(rot_bases == np.eye(3), axis=(1, 2)))[0]
-        if idx.size:
-            B = rot_bases[idx]
-            p[idx] = np.matmul(B, p[idx])
-            pr[idx] = np.einsum("rij,rj->ri", B, pr[idx])
-    ref = quat.from_mrp(pr)  # (R, 4)
-    rx, ry, rz, rw = (ref[:, k : k + 1] for k in range(4))
-    px, py, pz = p[:, 0], p[:, 1], p[:, 2]
-    sq = px * px + py * py + pz * pz
+    and the chunk's references ``(R, 3)``; `dequantize`'s formulas to a few ulps (SPEC.md 6.4),
+    with signs made continuous along the chunk.
+
+    The decoder's hot path, so the frame-independent part is folded into one 4 x 4 matrix per
+    joint: with ``p = B (n s)``, ``|p| = s |n|`` (B is a rotation) and
+    ``ρ ⊗ E(n) = L(ρ) diag(2 s B, 1) (n, 1 - s²|n|²) / (1 + s²|n|²)``, which leaves a few
+    elementwise passes over contiguous rows and one batched matmul.
+    """
+    s = np.asarray(rot_steps, dtype=np.float64)
+    R = s.size
+    pr = ref_ints * s[:, None]  # (R, 3)
+    scale = np.zeros((R, 4, 4))
+    if rot_bases is None:
+        scale[:, [0, 1, 2], [0, 1, 2]] = 2.0 * s[:, None]
+    else:
+        pr = np.einsum("rij,rj->ri", rot_bases, pr)
+        scale[:, :3, :3] = rot_bases * (2.0 * s)[:, None, None]
+    scale[:, 3, 3] = 1.0
+    m = quat.left_matrix(quat.from_mrp(pr)) @ scale  # (R, 4, 4)
+    nf = np.asarray(n, dtype=np.float64)
+    sq = nf[:, 0] * nf[:, 0]
+    sq += nf[:, 1] * nf[:, 1]
+    sq += nf[:, 2] * nf[:, 2]
+    sq *= (s * s)[:, None]
     inv = 1.0 / (1.0 + sq)
-    two = 2.0 * inv
-    qx, qy, qz, qw = px * two, py * two, pz * two, (1.0 - sq) * inv
-    out = np.empty((n.shape[0], 4, n.shape[2]))
-    out[:, 0] = rw * qx + rx * qw + ry * qz - rz * qy
-    out[:, 1] = rw * qy - rx * qz + ry * qw + rz * qx
-    out[:, 2] = rw * qz + rx * qy - ry * qx + rz * qw
-    out[:, 3] = rw * qw - rx * qx - ry * qy - rz * qz
+    q = np.empty((R, 4, n.shape[2]))
+    np.multiply(nf, inv[:, None], out=q[:, :3])
+    np.subtract(1.0, sq, out=q[:, 3])
+    q[:, 3] *= inv
+    out = np.matmul(m, q)
+    # E(n) has w >= 0, so where a joint crosses 180 degrees from its reference the decoded sign
+    # flips. Two rotations within 90 degrees of the reference (w >= cos 45°, |p|² <= tan²22.5°)
+    # cannot have a negative dot product: only joints that leave that cap are checked.
+    far = np.nonzero(sq.max(axis=1) > _CAP)[0] if n.shape[2] > 1 else _NONE
+    if far.size:
+        e = out[far]
+        dots = np.einsum("rkl,rkl->rl", e[:, :, 1:], e[:, :, :-1])
+        flips = np.cumsum(dots < 0, axis=1) % 2 == 1
+        if flips.any():
+            sign = np.where(flips, -1.0, 1.0)
+            out[far, :, 1:] *= sign[:, None, :]
     return out
+
+
+_CAP = float(np.tan(np.pi / 8) ** 2)
+_NONE = np.zeros(0, dtype=np.int64)
 
 
 def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts, rot_bases=None):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["mul", "conj", "rotate", "normalize", "continuous", "log", "exp", "identity", "angle", "from_euler", "to_mrp", "from_mrp"]
+__all__ = ["mul", "conj", "rotate", "normalize", "continuous", "log", "exp", "identity", "angle", "from_euler", "to_mrp", "from_mrp", "left_matrix"]
 
 
 def identity(shape: tuple[int, ...]) -> np.ndarray:
@@ -30,6 +30,17 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
     out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
     return out
+
+
+def left_matrix(a: np.ndarray) -> np.ndarray:
+    """The 4 x 4 matrices ``(..., 4, 4)`` with ``left_matrix(a) @ b == mul(a, b)`` for xyzw
+    columns ``b``: one matmul applies a fixed rotation to many quaternions."""
+    return a[..., _LEFT_INDEX] * _LEFT_SIGN
+
+
+# rows of left_matrix: (w, -z, y, x), (z, w, -x, y), (-y, x, w, z), (-x, -y, -z, w)
+_LEFT_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
+_LEFT_SIGN = np.array([[1.0, -1, 1, 1], [1, 1, -1, 1], [-1, 1, 1, 1], [-1, -1, -1, 1]])
 
 
 def conj(q: np.ndarray) -> np.ndarray:

@@ -42,7 +42,7 @@ def split(ints: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def join(key_stream: np.ndarray, resid: np.ndarray, keys: np.ndarray, length: int) -> np.ndarray:
     """Inverse of `split`: the chunk's ``(L, C)`` integers."""
-    v = key_stream.copy()
+    v = key_stream.astype(np.int64)  # a copy, and wide enough for the integrated values
     if keys.size > 1:
         steps = np.cumsum(key_stream[1:], axis=0)  # v_i - v_{i-1}
         v[1:] = key_stream[0] + np.cumsum(steps, axis=0)

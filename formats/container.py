@@ -18,6 +18,7 @@ import bisect
 import copy
 import json
 import re
+import threading
 import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -49,8 +50,19 @@ RANK_LEVEL = 3
 WRITER = "mocodec 0.1.0"
 
 
+# zstd contexts cost ~13 us to make, more than decompressing a chunk: one per thread and level
+_contexts = threading.local()
+
+
+def _compressor(level: int):
+    cs = _contexts.__dict__.setdefault("compressors", {})
+    if level not in cs:
+        cs[level] = zstandard.ZstdCompressor(level=level, write_checksum=False, write_dict_id=False)
+    return cs[level]
+
+
 def _compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
-    return zstandard.ZstdCompressor(level=level, write_checksum=False, write_dict_id=False).compress(data)
+    return _compressor(level).compress(data)
 
 
 @dataclass
@@ -280,7 +292,8 @@ def write_archive(path, clips: list[EncodedClip]) -> dict:
 
 def _decompress(frame: bytes, what: str) -> bytes:
     try:
-        return zstandard.ZstdDecompressor().decompress(frame)
+        d = _contexts.__dict__.get("decompressor") or _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
+        return d.decompress(frame)
     except zstandard.ZstdError as e:
         raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
 
@@ -340,8 +353,6 @@ class _ClipDecoder:
         self.starts_list = self.starts.tolist()
         self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
         self._zero = np.zeros(1, dtype=np.int64)
-        self._uncoded_r = np.setdiff1d(np.arange(J), self.rot_joints)
-        self._uncoded_t = np.setdiff1d(np.arange(J), self.tr_joints)
 
     def chunk(self, payload: bytes, c: int, what: str, out=None):
         """Local rotations (L, J, 4) and translations (L, J, 3) of chunk c, written into
@@ -354,12 +365,15 @@ class _ClipDecoder:
         R, P = self.rot_joints.size, self.tr_joints.size
         if L != end - self.starts[c] or ks.shape[1] != self.cols or refs.size != 3 * R:
             raise CorruptDataError(f"{what}, chunk {c}: sizes do not match the clip's metadata")
-        if keys.size == L:  # every frame a key: integrate the second differences column by column
-            d = ks.T  # (C, L), contiguous: the planes are column-major
-            ints = np.empty_like(d)
-            ints[:, :1] = d[:, :1]
-            if L > 1:
-                ints[:, 1:] = d[:, :1] + np.cumsum(np.cumsum(d[:, 1:], axis=1), axis=1)
+        if keys.size == L and _exact_in_float(ks, L):
+            # every frame a key: integrate the second differences column by column, in float64
+            # (exact here, and what dequantization needs): v = d0 + cumsum(cumsum(d1..))
+            ints = ks.T.astype(np.float64)  # (C, L), contiguous: the planes are column-major
+            d0 = ints[:, 0].copy()
+            ints[:, 0] = 0.0
+            np.cumsum(ints, axis=1, out=ints)
+            ints[:, 0] = d0
+            np.cumsum(ints, axis=1, out=ints)
         else:
             if rs.shape[0] == 0:
                 rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
@@ -367,13 +381,14 @@ class _ClipDecoder:
         if out is None:
             out = (np.empty((L,) + self.const_rot.shape), np.empty((L,) + self.const_tr.shape))
         out_r, out_t = out
+        # constants first, over every joint: a broadcast copy is far cheaper than a fancy-indexed one
         if R < self.const_rot.shape[0]:
-            out_r[:, self._uncoded_r] = self.const_rot[self._uncoded_r]
+            out_r[...] = self.const_rot
         if R:
             rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, L), self.bases)
             out_r[:, self.rot_joints] = rot.transpose(2, 0, 1)
-        if self._uncoded_t.size:
-            out_t[:, self._uncoded_t] = self.const_tr[self._uncoded_t]
+        if P < self.const_tr.shape[0]:
+            out_t[...] = self.const_tr
         if P:
             tr = ints[3 * R :].reshape(P, 3, L) * self.tr_steps[:, None, None]
             out_t[:, self.tr_joints] = tr.transpose(2, 0, 1)
@@ -388,14 +403,19 @@ class _ClipDecoder:
         if bounds.size:
             dots = np.einsum("cjk,cjk->cj", rotations[bounds - 1], rotations[bounds])
             flips = np.cumsum(dots < 0, axis=0) % 2 == 1  # (pieces - 1, J)
-            if flips.any():
-                sign = np.ones((bounds.size + 1, rotations.shape[1]))
-                sign[1:][flips] = -1.0
-                piece = np.repeat(np.arange(bounds.size + 1), np.diff(np.concatenate([[0], bounds, [count]])))
-                rotations *= sign[piece][..., None]
+            edges = np.concatenate([bounds, [count]])
+            for p in np.nonzero(flips.any(axis=1))[0]:  # only the chunks that flip, per chunk
+                rotations[edges[p] : edges[p + 1], flips[p]] *= -1.0
         u = self.meta["unit"]
         return Clip._trusted(self.skeleton, rotations, translations, float(self.meta["frame_time"]),
                              Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
+
+
+def _exact_in_float(d: np.ndarray, length: int) -> bool:
+    """Whether every partial sum of integrating second differences ``d`` twice over ``length``
+    frames stays below 2**53, so float64 sums are exact integers (always, on real clips)."""
+    top = int(np.abs(d).max()) if d.size else 0
+    return top * (1 + length * (length + 1) // 2) < 2**53
 
 
 def _verified(frame: bytes, crc: int, what: str) -> bytes:
@@ -485,13 +505,26 @@ class Archive:
         self._datasets[name] = (ds, index, ds.shape[0])
         return self._datasets[name]
 
-    def _frame(self, name: str, row: int) -> bytes:
+    def _frame(self, name: str, row: int, block: tuple[int, bytes] | None = None) -> bytes:
+        """Frame ``row`` of a clip, checked and decompressed; read from ``block = (offset,
+        bytes)`` when the caller has already read the span that holds it."""
         ds, index, size = self._dataset(name)
         off, length, crc, _ = (int(x) for x in index[row])
         what = f"{self.path}: clip {name!r}" + (" metadata" if row == 0 else f", chunk {row - 1}")
         if off + length > size:
             raise CorruptDataError(f"{what}: the frame lies past the end of the data (truncated file?)")
-        return _decompress(_verified(ds[off : off + length].tobytes(), crc, what), what)
+        if block is None:
+            raw = ds[off : off + length].tobytes()
+        else:
+            raw = block[1][off - block[0] : off - block[0] + length]
+        return _decompress(_verified(raw, crc, what), what)
+
+    def _span(self, name: str, first: int, last: int) -> tuple[int, bytes]:
+        """The stored bytes of chunks ``first..last`` in one read (one h5py call, not one a chunk)."""
+        ds, index, size = self._dataset(name)
+        lo = int(index[first + 1, 0])
+        hi = min(size, max(int(index[r + 1, 0] + index[r + 1, 1]) for r in range(first, last + 1)))
+        return lo, ds[lo:hi].tobytes()
 
     def decoder(self, name: str) -> _ClipDecoder:
         dec = self._decoders.get(name)
@@ -568,14 +601,15 @@ class Archive:
         tr = np.empty((b - a, J, 3))
         starts = np.append(dec.starts, frames)
         what = f"{self.path}: clip {name!r}"
-        for c in range(int(np.searchsorted(starts, a, side="right") - 1), dec.starts.size):
+        first = int(np.searchsorted(starts, a, side="right") - 1)
+        last = int(np.searchsorted(starts, b, side="left") - 1)
+        block = self._span(name, first, last)
+        for c in range(first, last + 1):
             lo, hi = int(starts[c]), int(starts[c + 1])
-            if lo >= b:
-                break
             x, y = max(a, lo), min(b, hi)
             whole = x == lo and y == hi  # decode straight into the output
             out = (rot[x - a : y - a], tr[x - a : y - a]) if whole else None
-            r, t = dec.chunk(self._frame(name, c + 1), c, what, out)
+            r, t = dec.chunk(self._frame(name, c + 1, block), c, what, out)
             if not whole:
                 rot[x - a : y - a] = r[x - lo : y - lo]
                 tr[x - a : y - a] = t[x - lo : y - lo]

@@ -60,10 +60,11 @@ def _read_planes(buf: memoryview, pos: int, rows: int, cols: int) -> tuple[np.nd
         raise CorruptDataError(f"chunk payload has an invalid plane width {width}")
     if pos + width * count > len(buf):
         raise CorruptDataError("chunk payload is shorter than its header says")
-    u = np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.int64)
+    kind = np.int32 if width < 4 else np.int64  # holds the value unsigned; int32 halves the traffic
+    u = np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(kind)
     pos += count
-    for i in range(1, width):  # at most 32 bits: int64 holds them unsigned
-        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(np.int64) << (8 * i)
+    for i in range(1, width):
+        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(kind) << (8 * i)
         pos += count
     signed = (u >> 1) ^ -(u & 1)  # zigzag inverse
     return signed.reshape(cols, rows).T, pos  # a view: the block is column-major
@@ -83,7 +84,8 @@ def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.n
 
 def unpack_chunk(data: bytes):
     """(length, keys, refs (flat), key stream (K, C), residuals (N, C)); CorruptDataError on any
-    inconsistency."""
+    inconsistency. The streams are int32 when their values fit in 24 bits (always, on real
+    clips), else int64."""
     buf = memoryview(data)
     if len(buf) < _HEADER.size:
         raise CorruptDataError("chunk payload shorter than its header")

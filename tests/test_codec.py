@@ -166,6 +166,32 @@ def test_container_overhead_is_small(data_dir, tmp_path):
     assert (size - enc.size) / size <= 0.10
 
 
+def test_a_bound_too_fine_to_store_is_a_clear_error(data_dir):
+    clip = load_clip(data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc")
+    with pytest.raises(InvalidParameterError, match="too fine for this clip.*use a bound at least"):
+        encode_clip(clip, EncoderSettings(max_error_mm=1e-6))
+
+
+@pytest.mark.parametrize("chunk_frames", [256, 10**9])
+def test_a_spinning_root_codes_and_decodes_continuously(data_dir, tmp_path, chunk_frames):
+    """Two turns a second (a pirouette): several full turns within a chunk, where an MRP that
+    followed the sign-continuous quaternion would run off to infinity."""
+    clip = load_clip(data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc")
+    turns = 2.0 * 2 * np.pi * np.arange(clip.frame_count) / clip.fps
+    spin = Rotation.from_rotvec(np.outer(turns, [0.0, 1.0, 0.0])).as_quat()
+    rot = clip.rotations.copy()
+    rot[:, 0] = (Rotation.from_quat(spin) * Rotation.from_quat(rot[0, 0])).as_quat()  # full turns on frames 60, 120, ...
+    spun = clip.with_motion(rot, clip.translations)
+    back, _ = roundtrip(spun, EncoderSettings(chunk_frames=chunk_frames), tmp_path)
+    assert shell_mm(spun, back).max() <= 0.1
+    dots = np.einsum("tjk,tjk->tj", back.rotations[1:], back.rotations[:-1])
+    assert dots.min() > 0  # signs continuous, as every Clip's
+    with Archive(tmp_path / "c.mch5") as a:  # a pose between frames interpolates the short way
+        r, _ = a.pose(a.names[0], 100.5 / clip.fps)
+    half = back.rotations[100, 0] + back.rotations[101, 0]
+    np.testing.assert_allclose(r[0], half / np.linalg.norm(half), atol=1e-12)
+
+
 def test_an_archive_stores_a_shared_skeleton_once(data_dir, tmp_path):
     names = ("HDM_bd_depositFloorR_001_120.amc", "HDM_bd_squat1Reps_001_120.amc")
     clips = [load_clip(data_dir / "hdm05/amc" / n) for n in names]

@@ -92,3 +92,36 @@ def test_shell_worst_finds_the_exact_maximum():
         fast = shell_worst(qa, pa, qb, pb, 30.0)
         assert fast.max() == pytest.approx(exact.max(), rel=1e-12) and np.argmax(fast) == np.argmax(exact)
         assert (fast >= exact - 1e-12).all()  # elsewhere an upper bound
+
+
+def test_left_matrix_is_the_hamilton_product():
+    a, b = Rotation.random(50, random_state=3).as_quat(), Rotation.random(50, random_state=4).as_quat()
+    np.testing.assert_allclose((quat.left_matrix(a) @ b[..., None])[..., 0], quat.mul(a, b), atol=1e-15)
+
+
+def test_joint_major_dequantize_is_the_formulas_with_continuous_signs():
+    from mocodec.codec.lattice import dequantize, dequantize_joint_major
+
+    rng = np.random.default_rng(5)
+    R, L = 4, 200
+    steps = np.array([1e-3, 2e-3, 5e-4, 1e-3])
+    bases = np.broadcast_to(np.eye(3), (R, 3, 3)).copy()
+    bases[1] = Rotation.random(random_state=6).as_matrix()
+    refs = rng.integers(-300, 300, (R, 3))
+    n = rng.integers(-200, 200, (R, 3, L))
+    # joint 3 turns about x through 180 degrees from its reference, where |p| passes 1 and the
+    # integers jump to the other side (the encoder codes the shorter of q, -q)
+    angle = np.linspace(0.0, 1.9 * np.pi, L)
+    p = np.tan(angle / 4)
+    p = np.where(p > 1, -1 / np.maximum(p, 1), p)  # the shadow MRP: the same rotation, the other sign
+    n[3] = 0
+    n[3, 0] = np.round(p / steps[3])
+    got = dequantize_joint_major(steps, refs, n, bases)  # (R, 4, L)
+    want, _ = dequantize(steps, refs[None], np.moveaxis(n, 2, 0), np.zeros(0), np.zeros((L, 0, 3)),
+                         np.array([0]), bases)  # (L, R, 4)
+    got_t = got.transpose(2, 0, 1)
+    np.testing.assert_allclose(np.abs(np.einsum("lrk,lrk->lr", got_t, want)), 1.0, atol=1e-14)  # same rotations
+    np.testing.assert_allclose(np.abs(got_t), np.abs(want), atol=1e-15)
+    dots = np.einsum("kl,kl->l", got[3, :, 1:], got[3, :, :-1])
+    assert dots.min() > 0.99  # continuous signs, across the jump too
+    assert (np.einsum("lk,lk->l", want[1:, 3], want[:-1, 3]) < 0).any()  # where the formulas alone flip
