@@ -15,9 +15,9 @@ Translations (joints whose translation changes) are quantized the same way, clos
 the target is the local translation that puts the joint at its original world position given
 the parent's decoded transform, ``T*_j = Ŵ_p⁻¹ (P_j - P̂_p)``, and ``n = round(T* / s)``.
 
-Every rotation is coded as the shorter of ``q, -q`` (w >= 0), whose MRP has norm at most 1:
-rotations up to 180 degrees from the chunk's reference, at the cost of a division instead of
-``atan2``/``sin``, and integers bounded by ``1 / step`` however far a joint spins in a chunk.
+MRP of sign-continuous quaternions cover every rotation short of a full turn from the chunk's
+reference, as the rotation vector would, at the cost of a division instead of ``atan2``/``sin``;
+a joint that turns further within a chunk is coded as the shorter of ``q, -q`` (`_chunk_signs`).
 """
 
 from __future__ import annotations
@@ -100,13 +100,21 @@ def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
     return np.cumsum(idx)
 
 
-def _shortest(q: np.ndarray) -> np.ndarray:
-    """``q`` or ``-q``, whichever has w >= 0: its MRP then has norm <= 1 (at most 180 degrees),
-    so the lattice integers stay within 1 / step however far a joint turns within a chunk (a
-    spin of several turns would send a sign-continuous MRP to infinity). Where the motion
-    crosses 180 degrees from the chunk's reference the integers jump to the other side; the
-    decoder restores the sign continuity (`dequantize_joint_major`)."""
-    return np.where(q[..., 3:] < 0, -q, q)
+def _chunk_signs(rel: np.ndarray, chunk: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Signs for the rotations relative to their chunk's reference, ``(n, T, 4)`` continuous in
+    time: whole chunks flipped so that w >= 0 at their first frame, so the MRP follow the motion
+    smoothly. Where a joint turns more than 270 degrees from its reference within a chunk (a
+    spin; the MRP of a full turn is infinite) that joint's chunk takes the shorter of q, -q on
+    every frame instead (|mrp| <= 1: integers within 1 / step); its integers then jump where it
+    crosses 180 degrees, and the decoder restores the sign continuity (`dequantize_joint_major`)."""
+    flip = np.where(rel[:, starts, 3] < 0, -1.0, 1.0)[:, chunk]  # (n, T)
+    w = rel[..., 3] * flip
+    spin = (np.minimum.reduceat(w, starts, axis=1) < _SPIN_W)[:, chunk]  # (n, T)
+    flip = np.where(spin, np.where(rel[..., 3] < 0, -1.0, 1.0), flip)
+    return rel * flip[..., None]
+
+
+_SPIN_W = float(np.cos(np.radians(135.0)))  # w of a 270-degree turn
 
 
 def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints, rot_steps,
@@ -153,7 +161,7 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
             first = np.where(first[..., 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
             a = np.round(to_chart(quat.to_mrp(first)) / steps)  # (n, C, 3)
             ref = quat.from_mrp(from_chart(a * steps))[:, chunk]  # (n, T, 4)
-            rel = _shortest(quat.mul(quat.conj(ref), target))
+            rel = _chunk_signs(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
             n = np.round(to_chart(quat.to_mrp(rel)) / steps)
             rot_ref[cols] = a
             rot_ints[cols] = n
