@@ -87,20 +87,24 @@ def sizes(settings=EncoderSettings(), jobs=2):
     # the same clips as one archive per set: a skeleton several clips share is stored once
     with tempfile.TemporaryDirectory() as d:
         for g, t in totals.items():
-            path = Path(d) / f"{g}.mch5"
-            write_archive(path, [r[0] for r in results if r[1].startswith(g + "/")])
-            data = stored_bytes(path)
-            size = path.stat().st_size
-            print(f"{g:8} as one archive: file {size:,} bytes ({size / t['acl']:.3f} x ACL), data {data:,} "
-                  f"({data / t['acl']:.3f} x ACL)")
+            for dictionary in (False, None):
+                path = Path(d) / f"{g}.mch5"
+                write_archive(path, [r[0] for r in results if r[1].startswith(g + "/")], dictionary=dictionary)
+                data = stored_bytes(path)
+                size = path.stat().st_size
+                with Archive(path) as a:
+                    how = f"zstd dictionary of {a._file['dictionary'].size:,} bytes" if "dictionary" in a._file else "no dictionary"
+                print(f"{g:8} as one archive, {how}: file {size:,} bytes ({size / t['acl']:.3f} x ACL), data {data:,} "
+                      f"({data / t['acl']:.3f} x ACL)")
     return totals
 
 
 def stored_bytes(path) -> int:
-    """The bytes of the file's datasets: its clips and the skeletons they share."""
+    """The bytes of the file's datasets: its clips, the skeletons they share and the dictionary."""
     with Archive(path) as a:
         f = a._file
-        return sum(ds.size for ds in f["clips"].values()) + sum(ds.size for ds in f.get("skeletons", {}).values())
+        shared = sum(ds.size for ds in f.get("skeletons", {}).values()) + (f["dictionary"].size if "dictionary" in f else 0)
+        return sum(ds.size for ds in f["clips"].values()) + shared
 
 
 def structure_bytes(path) -> int:

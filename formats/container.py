@@ -232,8 +232,13 @@ def _text(value) -> str:
     return str(value)
 
 
-def write_archive(path, clips: list[EncodedClip]) -> dict:
-    """Write clips into one new file at ``path`` atomically; returns their stored names."""
+def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None) -> dict:
+    """Write clips into one new file at ``path`` atomically; returns their stored names.
+
+    ``dictionary``: compress the clips' frames with a zstd dictionary trained on them, stored
+    once in the file (SPEC 3.1). None (default): for 8 clips or more, when that makes the file
+    1 % smaller; True: whenever one can be trained; False: never.
+    """
     import h5py
 
     if not clips:
@@ -266,13 +271,24 @@ def write_archive(path, clips: list[EncodedClip]) -> dict:
                     frame = _compress(pack_meta({"skeleton": json.loads(key)}))
                     ds = sg.create_dataset(ref, data=np.frombuffer(frame, dtype=np.uint8))
                     ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
+            stored = []
             for enc, key in zip(clips, skeleton_of):
-                name = _clip_name(enc.name, taken)
                 frames = enc.frames
                 if key in refs:
                     meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
                     meta["skeleton_ref"] = refs[key]
                     frames = [_compress(pack_meta(meta))] + frames[1:]
+                stored.append(frames)
+            # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 2.1)
+            use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
+            trained = _train_dictionary(stored, always=dictionary is True) if use else None
+            if trained is not None:
+                content, stored = trained
+                frame = _compress(content)
+                ds = f.create_dataset("dictionary", data=np.frombuffer(frame, dtype=np.uint8))
+                ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
+            for enc, frames in zip(clips, stored):
+                name = _clip_name(enc.name, taken)
                 data = b"".join(frames)
                 offsets = np.cumsum([0] + [len(b) for b in frames[:-1]])
                 index = np.array(
@@ -287,12 +303,45 @@ def write_archive(path, clips: list[EncodedClip]) -> dict:
     return names
 
 
+# An archive of many clips shares their byte statistics: a dictionary trained on its own frames
+# saves 6-9 % on HDM05 and Bandai archives, net of the dictionary (docs/performance.md).
+DICTIONARY_MIN_CLIPS = 8
+DICTIONARY_SIZES = (4096, 16384)
+_DICTIONARY_SAMPLE = 8 << 20  # train on at most this many bytes of frames, spread over the clips
+
+
+def _train_dictionary(stored: list[list[bytes]], always: bool = False):
+    """``(dictionary content, frames recompressed with it)`` if that is smaller than the frames
+    as they are by 1 % or more (or ``always``, where training succeeds), else None."""
+    plain = [[_decompress(fr, "a frame being written") for fr in frames] for frames in stored]
+    flat = [x for frames in plain for x in frames]
+    total = sum(len(x) for x in flat)
+    every = max(1, -(-total // _DICTIONARY_SAMPLE))
+    samples = flat[::every]
+    before = sum(len(fr) for frames in stored for fr in frames)
+    best = None
+    for size in DICTIONARY_SIZES:
+        try:
+            d = zstandard.train_dictionary(size, samples, level=ZSTD_LEVEL)
+        except zstandard.ZstdError:  # too few or too small samples to train on
+            continue
+        content = d.as_bytes()
+        c = zstandard.ZstdCompressor(level=ZSTD_LEVEL, dict_data=d, write_checksum=False, write_dict_id=False)
+        out = [[c.compress(x) for x in frames] for frames in plain]
+        after = sum(len(fr) for frames in out for fr in frames) + len(_compress(content))
+        if best is None or after < best[0]:
+            best = (after, content, out)
+    if best is None or (best[0] > 0.99 * before and not always):
+        return None
+    return best[1], best[2]
+
+
 # -- reading ------------------------------------------------------------------------------------
 
 
-def _decompress(frame: bytes, what: str) -> bytes:
+def _decompress(frame: bytes, what: str, dctx=None) -> bytes:
     try:
-        d = _contexts.__dict__.get("decompressor") or _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
+        d = dctx or _contexts.__dict__.get("decompressor") or _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
         return d.decompress(frame)
     except zstandard.ZstdError as e:
         raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
@@ -471,6 +520,7 @@ class Archive:
             if "clips" not in self._file:
                 raise FormatError(f"{p}: missing the /clips group")
             self.names = sorted(self._file["clips"].keys())
+            self._dctx = self._dictionary()
         except BaseException:
             self._file.close()
             raise
@@ -517,7 +567,7 @@ class Archive:
             raw = ds[off : off + length].tobytes()
         else:
             raw = block[1][off - block[0] : off - block[0] + length]
-        return _decompress(_verified(raw, crc, what), what)
+        return _decompress(_verified(raw, crc, what), what, self._dctx)
 
     def _span(self, name: str, first: int, last: int) -> tuple[int, bytes]:
         """The stored bytes of chunks ``first..last`` in one read (one h5py call, not one a chunk)."""
@@ -539,6 +589,27 @@ class Archive:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.starts.size}")
             self._decoders[name] = dec
         return dec
+
+    def shared_bytes(self) -> dict:
+        """Stored bytes the clips share: ``{"skeletons": ..., "dictionary": ...}``."""
+        f = self._file
+        return {"skeletons": sum(int(ds.size) for ds in f.get("skeletons", {}).values()),
+                "dictionary": int(f["dictionary"].size) if "dictionary" in f else 0}
+
+    def _dictionary(self):
+        """A decompressor with the file's zstd dictionary (SPEC 2.1), or None (the default one)."""
+        ds = self._file.get("dictionary")
+        if ds is None:
+            return None
+        where = f"{self.path}: the zstd dictionary"
+        if "crc32" not in ds.attrs:
+            raise FormatError(f"{where} has no crc32")
+        frame = ds[()].tobytes()
+        content = _decompress(_verified(frame, int(ds.attrs["crc32"]), where), where)
+        try:
+            return zstandard.ZstdDecompressor(dict_data=zstandard.ZstdCompressionDict(content))
+        except zstandard.ZstdError as e:
+            raise CorruptDataError(f"{where} is not a zstd dictionary ({e})") from None
 
     def _shared_skeleton(self, ref, what: str) -> dict:
         """A skeleton stored once in /skeletons for the clips that share it (checked, cached)."""

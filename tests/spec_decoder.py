@@ -80,14 +80,25 @@ def _hamilton(a, b):
                      aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
 
 
-def _frame(ds, row):
+def _frame(ds, row, dctx):
     off, length, crc, _ = (int(v) for v in ds.attrs["index"][row])
     if off + length > ds.shape[0]:
         raise SpecError("truncated")
     raw = ds[off : off + length].tobytes()
     if zlib.crc32(raw) != crc:
         raise SpecError("crc")
-    return zstandard.ZstdDecompressor().decompress(raw)
+    return dctx.decompress(raw)
+
+
+def _decompressor(f):
+    """SPEC 3.1: the file's dictionary, if it has one."""
+    if "dictionary" not in f:
+        return zstandard.ZstdDecompressor()
+    raw = f["dictionary"][()].tobytes()
+    if zlib.crc32(raw) != int(f["dictionary"].attrs["crc32"]):
+        raise SpecError("dictionary crc")
+    content = zstandard.ZstdDecompressor().decompress(raw)
+    return zstandard.ZstdDecompressor(dict_data=zstandard.ZstdCompressionDict(content))
 
 
 def _metadata(data):
@@ -124,8 +135,9 @@ def decode_file(path) -> dict:
             raise SpecError("format")
         if int(f.attrs["format_version"]) != 1:
             raise SpecError("version")
+        dctx = _decompressor(f)
         for name, ds in f["clips"].items():
-            meta = _metadata(_frame(ds, 0))
+            meta = _metadata(_frame(ds, 0, dctx))
             if "skeleton_ref" in meta:  # SPEC 4.1
                 sds = f["skeletons"][meta["skeleton_ref"]]
                 raw = sds[()].tobytes()
@@ -147,7 +159,7 @@ def decode_file(path) -> dict:
             tr[:, uncoded_t] = meta["constant_translations"]
             starts = meta["chunk_starts"] + [T]
             for c in range(len(starts) - 1):
-                buf = _frame(ds, c + 1)
+                buf = _frame(ds, c + 1, dctx)
                 L, K, N, C, A = struct.unpack_from("<5I", buf, 0)
                 pos = 20
                 gaps, pos = _planes(buf, pos, K - 1, 1)

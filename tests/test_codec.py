@@ -216,6 +216,23 @@ def test_an_archive_stores_a_shared_skeleton_once(data_dir, tmp_path):
         solo.close()
 
 
+def test_many_clips_share_a_zstd_dictionary(data_dir, tmp_path):
+    files = sorted((data_dir / "bandai_namco").glob("*.bvh"))[:8]
+    encoded = [encode_clip(load_clip(f)) for f in files]
+    write_archive(tmp_path / "auto.mch5", encoded)  # 8 clips: a dictionary, when it pays
+    write_archive(tmp_path / "plain.mch5", encoded, dictionary=False)
+    assert os.path.getsize(tmp_path / "auto.mch5") < 0.99 * os.path.getsize(tmp_path / "plain.mch5")
+    with Archive(tmp_path / "auto.mch5") as a, Archive(tmp_path / "plain.mch5") as b:
+        assert "dictionary" in a._file and "dictionary" not in b._file
+        for name in a.names:
+            x, y = a.decode(name, 3), b.decode(name, 3)
+            np.testing.assert_array_equal(x.rotations, y.rotations)
+            np.testing.assert_array_equal(x.translations, y.translations)
+    write_archive(tmp_path / "few.mch5", encoded[:3])
+    with Archive(tmp_path / "few.mch5") as a:
+        assert "dictionary" not in a._file  # too few clips to train on by default
+
+
 def test_cli_encode_decode_info(data_dir, tmp_path, capsys):
     src = data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh"
     amc = data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc"

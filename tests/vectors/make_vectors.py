@@ -33,10 +33,10 @@ def source(clip, frames, path) -> object:
     return read_bvh(path, units=clip.unit.name)
 
 
-def valid(name, clips_settings):
+def valid(name, clips_settings, dictionary=None):
     encoded = [encode_clip(c, s) for c, s in clips_settings]
     out = VALID / f"{name}.mch5"
-    write_archive(out, encoded)
+    write_archive(out, encoded, dictionary=dictionary)
     expected = {}
     with Archive(out) as a:
         for n in a.names:
@@ -58,6 +58,11 @@ def main():
     first, second = run.frames(0, 15), run.frames(15, 30)
     object.__setattr__(second, "name", "run30_second_half")
     shared = valid("archive_shared_skeleton", [(first, EncoderSettings()), (second, EncoderSettings())])
+    # every frame compressed with a zstd dictionary stored in /dictionary
+    small = EncoderSettings(chunk_frames=4)
+    with_dict = valid("archive_dictionary", [(run, small), (walk, small)], dictionary=True)
+    with h5py.File(with_dict, "r") as f:
+        assert "dictionary" in f, "the dictionary vector has no dictionary"
 
     manifest = {}
 
@@ -125,6 +130,13 @@ def main():
         ds[5] = ds[5] ^ 0x21
 
     bad("corrupted_skeleton.mch5", "CorruptDataError", "checksum mismatch", shared_then(flip_skeleton))
+    def flip_dictionary(path):
+        shutil.copy(with_dict, path)
+        with h5py.File(path, "r+") as f:
+            ds = f["dictionary"]
+            ds[7] = ds[7] ^ 0x10
+
+    bad("corrupted_dictionary.mch5", "CorruptDataError", "checksum mismatch", flip_dictionary)
     bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", shared_then(lambda f: f.__delitem__("skeletons")))
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
