@@ -43,9 +43,9 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "EncodedClip", "encode_clip", "write
 FORMAT_NAME = "mocodec"
 FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
 SUFFIX = ".mch5"
-# zstd levels 9 to 22 give sizes within 0.5 % of each other on our streams, and level 9 is 20
-# times faster than 19 (docs/performance.md); ranking keyframe layouts uses level 3.
-ZSTD_LEVEL = 9
+# Level 15 writes Bandai's frames 1.3 % smaller than level 9 and within 0.2 % of 19, and costs
+# the encoder about 10 % of its speed (docs/performance.md); ranking keyframe layouts uses level 3.
+ZSTD_LEVEL = 15
 RANK_LEVEL = 3
 WRITER = "mocodec 0.1.0"
 
