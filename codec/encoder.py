@@ -43,7 +43,8 @@ class EncoderSettings:
         residuals: False for keyframes only: the bound is met by keyframe placement alone.
         chunk_frames: target frames per chunk, the unit of random access (default 256).
         effort: ``"default"``, or ``"high"`` to also grow each joint's step while the checked
-            bound still holds (about 20-40 more quantization passes: smaller, slower).
+            bound still holds (about 20-40 more quantization passes: smaller, slower); the
+            container then compresses at a higher zstd level too.
     """
 
     max_error_mm: float = 0.1

@@ -43,9 +43,15 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "EncodedClip", "encode_clip", "write
 FORMAT_NAME = "mocodec"
 FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
 SUFFIX = ".mch5"
-# Level 15 writes Bandai's frames 1.3 % smaller than level 9 and within 0.2 % of 19, and costs
-# the encoder about 10 % of its speed (docs/performance.md); ranking keyframe layouts uses level 3.
-ZSTD_LEVEL = 15
+# Level 15 writes Bandai's frames 1.3 % smaller than level 9 (within 0.2 % of 19) but costs the
+# encoder 15 % of its speed and the decoder 5 %: it is part of effort "high". Ranking keyframe
+# layouts uses level 3 (docs/performance.md).
+ZSTD_LEVEL = 9
+ZSTD_LEVEL_HIGH = 15
+
+
+def _level_for(effort: str) -> int:
+    return ZSTD_LEVEL_HIGH if effort == "high" else ZSTD_LEVEL
 RANK_LEVEL = 3
 WRITER = "mocodec 0.1.0"
 
@@ -191,10 +197,11 @@ def encode_clip(clip: Clip, settings: EncoderSettings | None = None, source: dic
     meta = _meta(clip, plan, settings)
     if source:
         meta["source"] = source  # informative: the file the clip came from
-    frames = [_compress(pack_meta(meta))]
+    level = _level_for(settings.effort)
+    frames = [_compress(pack_meta(meta), level)]
     firsts = [0]
     for start, L, k, ref, ks, rs in chunk_streams(plan, clip.frame_count):
-        frames.append(_compress(pack_chunk(L, k, ref, ks, rs)))
+        frames.append(_compress(pack_chunk(L, k, ref, ks, rs), level))
         firsts.append(start)
     config = {"settings": settings.to_dict(), "writer": WRITER, "format_version": FORMAT_VERSION}
     enc = EncodedClip(clip.name, frames, firsts, config, meta, raw_bytes=clip.frame_count * clip.joint_count * 7 * 4)
@@ -277,11 +284,12 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                 if key in refs:
                     meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
                     meta["skeleton_ref"] = refs[key]
-                    frames = [_compress(pack_meta(meta))] + frames[1:]
+                    frames = [_compress(pack_meta(meta), _level_for(enc.config["settings"].get("effort")))] + frames[1:]
                 stored.append(frames)
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 2.1)
             use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
-            trained = _train_dictionary(stored, always=dictionary is True) if use else None
+            level = max(_level_for(enc.config["settings"].get("effort")) for enc in clips)
+            trained = _train_dictionary(stored, level, always=dictionary is True) if use else None
             if trained is not None:
                 content, stored = trained
                 frame = _compress(content)
@@ -310,7 +318,7 @@ DICTIONARY_SIZES = (4096, 16384)
 _DICTIONARY_SAMPLE = 8 << 20  # train on at most this many bytes of frames, spread over the clips
 
 
-def _train_dictionary(stored: list[list[bytes]], always: bool = False):
+def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = False):
     """``(dictionary content, frames recompressed with it)`` if that is smaller than the frames
     as they are by 1 % or more (or ``always``, where training succeeds), else None."""
     plain = [[_decompress(fr, "a frame being written") for fr in frames] for frames in stored]
@@ -322,11 +330,11 @@ def _train_dictionary(stored: list[list[bytes]], always: bool = False):
     best = None
     for size in DICTIONARY_SIZES:
         try:
-            d = zstandard.train_dictionary(size, samples, level=ZSTD_LEVEL)
+            d = zstandard.train_dictionary(size, samples, level=level)
         except zstandard.ZstdError:  # too few or too small samples to train on
             continue
         content = d.as_bytes()
-        c = zstandard.ZstdCompressor(level=ZSTD_LEVEL, dict_data=d, write_checksum=False, write_dict_id=False)
+        c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
         out = [[c.compress(x) for x in frames] for frames in plain]
         after = sum(len(fr) for frames in out for fr in frames) + len(_compress(content))
         if best is None or after < best[0]:

@@ -230,8 +230,9 @@ def add_parsers(sub, add_input_options) -> None:
     p.add_argument("--chunk-frames", type=int, default=256, metavar="N",
                    help="frames per chunk, the unit of random access (default: 256)")
     p.add_argument("--effort", choices=["default", "high"], default="default",
-                   help="'high' also grows each joint's step while the bound holds: about 4 %% smaller, "
-                        "ten times slower (default: default)")
+                   help="'high' also grows each joint's step while the bound holds and compresses at zstd "
+                        "level 15 instead of 9: about 5 %% smaller, ten times slower to encode, 5 %% slower to "
+                        "decode (default: default)")
     p.add_argument("--json", action="store_true", help="print JSON")
     add_input_options(p)
     p.set_defaults(run=cmd_encode)
