@@ -2,6 +2,7 @@
 
     /                       attrs: format = "mocodec", format_version = 1, writer
     /skeletons/<id>         uint8 dataset: a skeleton two or more clips share (attr crc32)
+    /dictionary             uint8 dataset: the zstd dictionary of every clip frame, if any (attr crc32)
     /clips/<name>           uint8 dataset: the clip's zstd frames back to back
         attrs: index        uint64 (C + 1, 4): byte offset, byte length, CRC-32, first frame
                config       JSON: the encoder settings and versions that made the clip
@@ -48,12 +49,12 @@ SUFFIX = ".mch5"
 # layouts uses level 3 (docs/performance.md).
 ZSTD_LEVEL = 9
 ZSTD_LEVEL_HIGH = 15
+RANK_LEVEL = 3
+WRITER = "mocodec 0.1.0"
 
 
 def _level_for(effort: str) -> int:
     return ZSTD_LEVEL_HIGH if effort == "high" else ZSTD_LEVEL
-RANK_LEVEL = 3
-WRITER = "mocodec 0.1.0"
 
 
 # zstd contexts cost ~13 us to make, more than decompressing a chunk: one per thread and level
@@ -286,7 +287,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     meta["skeleton_ref"] = refs[key]
                     frames = [_compress(pack_meta(meta), _level_for(enc.config["settings"].get("effort")))] + frames[1:]
                 stored.append(frames)
-            # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 2.1)
+            # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
             use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
             level = max(_level_for(enc.config["settings"].get("effort")) for enc in clips)
             trained = _train_dictionary(stored, level, always=dictionary is True) if use else None
@@ -320,13 +321,12 @@ _DICTIONARY_SAMPLE = 8 << 20  # train on at most this many bytes of frames, spre
 
 def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = False):
     """``(dictionary content, frames recompressed with it)`` if that is smaller than the frames
-    as they are by 1 % or more (or ``always``, where training succeeds), else None."""
-    plain = [[_decompress(fr, "a frame being written") for fr in frames] for frames in stored]
-    flat = [x for frames in plain for x in frames]
-    total = sum(len(x) for x in flat)
-    every = max(1, -(-total // _DICTIONARY_SAMPLE))
-    samples = flat[::every]
-    before = sum(len(fr) for frames in stored for fr in frames)
+    as they are by 1 % or more (or ``always``, where training succeeds), else None. Frames are
+    decompressed a clip at a time, and training sees a sample of at most 8 MiB of them."""
+    flat = [fr for frames in stored for fr in frames]
+    every = max(1, -(-sum(len(fr) for fr in flat) * 4 // _DICTIONARY_SAMPLE))  # ~4x raw to stored
+    samples = [_decompress(fr, "a frame being written") for fr in flat[::every]]
+    before = sum(len(fr) for fr in flat)
     best = None
     for size in DICTIONARY_SIZES:
         try:
@@ -335,7 +335,7 @@ def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = Fals
             continue
         content = d.as_bytes()
         c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
-        out = [[c.compress(x) for x in frames] for frames in plain]
+        out = [[c.compress(_decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
         after = sum(len(fr) for frames in out for fr in frames) + len(_compress(content))
         if best is None or after < best[0]:
             best = (after, content, out)
@@ -349,8 +349,11 @@ def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = Fals
 
 def _decompress(frame: bytes, what: str, dctx=None) -> bytes:
     try:
-        d = dctx or _contexts.__dict__.get("decompressor") or _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
-        return d.decompress(frame)
+        if dctx is None:
+            dctx = _contexts.__dict__.get("decompressor")
+            if dctx is None:
+                dctx = _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
+        return dctx.decompress(frame)
     except zstandard.ZstdError as e:
         raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
 
@@ -580,8 +583,9 @@ class Archive:
     def _span(self, name: str, first: int, last: int) -> tuple[int, bytes]:
         """The stored bytes of chunks ``first..last`` in one read (one h5py call, not one a chunk)."""
         ds, index, size = self._dataset(name)
-        lo = int(index[first + 1, 0])
-        hi = min(size, max(int(index[r + 1, 0] + index[r + 1, 1]) for r in range(first, last + 1)))
+        rows = index[first + 1 : last + 2]
+        lo = int(rows[:, 0].min())
+        hi = min(size, int((rows[:, 0] + rows[:, 1]).max()))
         return lo, ds[lo:hi].tobytes()
 
     def decoder(self, name: str) -> _ClipDecoder:
@@ -605,7 +609,7 @@ class Archive:
                 "dictionary": int(f["dictionary"].size) if "dictionary" in f else 0}
 
     def _dictionary(self):
-        """A decompressor with the file's zstd dictionary (SPEC 2.1), or None (the default one)."""
+        """A decompressor with the file's zstd dictionary (SPEC 3.1), or None (the default one)."""
         ds = self._file.get("dictionary")
         if ds is None:
             return None
