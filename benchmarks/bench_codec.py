@@ -183,18 +183,28 @@ def speed():
         times = rng.uniform(0, (long.frame_count - 1) / long.fps, 2000)
         with Archive(p) as a:
             name = a.names[0]
-            t0 = time.perf_counter()
-            for x in times[:200]:
+            for x in times:  # warm: every chunk touched twice, so decoded whole and kept
                 a.pose(name, x)
-            cold = (time.perf_counter() - t0) / 200
-            for x in times:  # warm: every chunk decoded once already
                 a.pose(name, x)
             t0 = time.perf_counter()
             for x in times:
                 a.pose(name, x)
             warm = (time.perf_counter() - t0) / times.size
-        print(f"one pose at a random time from an open file: {warm * 1e6:.1f} us warm (chunk cached), "
-              f"{cold * 1e6:.0f} us for the first 200 (chunks decoded on first touch)")
+        print(f"one pose at a random time from an open file, its chunk kept: {warm * 1e6:.1f} us")
+        # cold: one pose in each chunk, each the first touch of its chunk (decodes only its frames)
+        for chunk in (64, 256):
+            q = Path(d) / f"chunks{chunk}.mch5"
+            write_archive(q, [encode_clip(long, EncoderSettings(chunk_frames=chunk))])
+            with Archive(q) as a:
+                name = a.names[0]
+                starts = np.array(a.decoder(name).starts_list + [long.frame_count])
+                picks = (starts[:-1] + rng.uniform(0, 1, starts.size - 1) * (np.diff(starts) - 1)) / long.fps
+                t0 = time.perf_counter()
+                for x in picks:
+                    a.pose(name, x)
+                cold = (time.perf_counter() - t0) / picks.size
+            print(f"one pose at a random time, first touch of its chunk, {chunk}-frame chunks: {cold * 1e6:.0f} us "
+                  f"({picks.size} chunks)")
 
 
 if __name__ == "__main__":

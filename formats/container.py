@@ -414,17 +414,20 @@ class _ClipDecoder:
         self.cols = 3 * (self.rot_joints.size + self.tr_joints.size)
         self._zero = np.zeros(1, dtype=np.int64)
 
-    def chunk(self, payload: bytes, c: int, what: str, out=None):
-        """Local rotations (L, J, 4) and translations (L, J, 3) of chunk c, written into
-        ``out = (rotations, translations)`` when given (the whole-clip decoder's slices)."""
+    def _parse(self, payload: bytes, c: int, what: str, key_rows: int | None = None):
         try:
-            L, keys, refs, ks, rs = unpack_chunk(payload)
+            L, keys, refs, ks, rs = unpack_chunk(payload, key_rows)
         except CorruptDataError as e:
             raise CorruptDataError(f"{what}, chunk {c}: {e}") from None
         end = self.starts[c + 1] if c + 1 < self.starts.size else self.frames
-        R, P = self.rot_joints.size, self.tr_joints.size
-        if L != end - self.starts[c] or ks.shape[1] != self.cols or refs.size != 3 * R:
+        if L != end - self.starts[c] or ks.shape[1] != self.cols or refs.size != 3 * self.rot_joints.size:
             raise CorruptDataError(f"{what}, chunk {c}: sizes do not match the clip's metadata")
+        return L, keys, refs, ks, rs
+
+    def chunk(self, payload: bytes, c: int, what: str, out=None):
+        """Local rotations (L, J, 4) and translations (L, J, 3) of chunk c, written into
+        ``out = (rotations, translations)`` when given (the whole-clip decoder's slices)."""
+        L, keys, refs, ks, rs = self._parse(payload, c, what)
         if keys.size == L and _exact_in_float(ks, L):
             # every frame a key: integrate the second differences column by column, in float64
             # (exact here, and what dequantization needs): v = d0 + cumsum(cumsum(d1..))
@@ -435,22 +438,47 @@ class _ClipDecoder:
             ints[:, 0] = d0
             np.cumsum(ints, axis=1, out=ints)
         else:
-            if rs.shape[0] == 0:
-                rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
-            ints = np.ascontiguousarray(join(ks, rs, keys, L).T)
+            ints = self._joined(L, keys, ks, rs)
+        return self._assemble(ints, refs, out)
+
+    def rows(self, payload: bytes, c: int, rows: list[int], what: str):
+        """Local rotations (m, J, 4) and translations (m, J, 3) of a few chunk-relative frames
+        ``rows`` (increasing), without decoding the whole chunk: what a pose needs."""
+        L, keys, refs, ks, rs = self._parse(payload, c, what, key_rows=rows[-1] + 1)
+        if keys.size == L and _exact_in_float(ks, L):
+            # v_r = d_0 + sum over 1 <= j <= r of (r - j + 1) d_j: one product with integer
+            # weights, exact in float64 for the same reason as the cumulative sums; only the
+            # rows up to the last wanted frame were decoded
+            j = np.arange(ks.shape[0])[:, None]
+            weights = np.clip(np.asarray(rows)[None, :] - j + 1, 0, None).astype(np.float64)
+            weights[0] = 1.0
+            ints = ks.T @ weights  # (C, m)
+        else:
+            ints = np.ascontiguousarray(self._joined(L, keys, ks, rs)[:, rows])
+        return self._assemble(ints, refs, None)
+
+    def _joined(self, L, keys, ks, rs):
+        if rs.shape[0] == 0:
+            rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
+        return np.ascontiguousarray(join(ks, rs, keys, L).T)
+
+    def _assemble(self, ints: np.ndarray, refs: np.ndarray, out):
+        """Rotations and translations ``(m, J, ...)`` from a chunk's integers ``(C, m)``."""
+        m = ints.shape[1]
+        R, P = self.rot_joints.size, self.tr_joints.size
         if out is None:
-            out = (np.empty((L,) + self.const_rot.shape), np.empty((L,) + self.const_tr.shape))
+            out = (np.empty((m,) + self.const_rot.shape), np.empty((m,) + self.const_tr.shape))
         out_r, out_t = out
         # constants first, over every joint: a broadcast copy is far cheaper than a fancy-indexed one
         if R < self.const_rot.shape[0]:
             out_r[...] = self.const_rot
         if R:
-            rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, L), self.bases)
+            rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, m), self.bases)
             out_r[:, self.rot_joints] = rot.transpose(2, 0, 1)
         if P < self.const_tr.shape[0]:
             out_t[...] = self.const_tr
         if P:
-            tr = ints[3 * R :].reshape(P, 3, L) * self.tr_steps[:, None, None]
+            tr = ints[3 * R :].reshape(P, 3, m) * self.tr_steps[:, None, None]
             out_t[:, self.tr_joints] = tr.transpose(2, 0, 1)
         return out_r, out_t
 
@@ -469,6 +497,9 @@ class _ClipDecoder:
         u = self.meta["unit"]
         return Clip._trusted(self.skeleton, rotations, translations, float(self.meta["frame_time"]),
                              Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
+
+
+CHUNK_CACHE = 64  # decoded chunks an open file keeps for poses (~250 KB each for 31 joints)
 
 
 def _exact_in_float(d: np.ndarray, length: int) -> bool:
@@ -539,6 +570,7 @@ class Archive:
         self._datasets: dict = {}
         self._skeletons: dict = {}
         self._cache: OrderedDict = OrderedDict()
+        self._touched: OrderedDict = OrderedDict()  # chunks a pose has read once, not yet kept
 
     def __enter__(self):
         return self
@@ -657,6 +689,19 @@ class Archive:
         meta["joint_count"] = dec.skeleton.joint_count
         return meta
 
+    def _rows(self, name: str, c: int, rows: list[int]):
+        """Frames ``rows`` of chunk c (copies). The first touch of a chunk decodes only those
+        rows; a chunk touched again is decoded whole and kept, so nearby poses are cheap."""
+        key = (name, c)
+        if key in self._cache or key in self._touched:
+            r, t = self._chunk(name, c)
+            return r[rows], t[rows]
+        self._touched[key] = None
+        if len(self._touched) > 4 * CHUNK_CACHE:
+            self._touched.popitem(last=False)
+        dec = self.decoder(name)
+        return dec.rows(self._frame(name, c + 1), c, rows, f"{self.path}: clip {name!r}")
+
     def _chunk(self, name: str, c: int):
         key = (name, c)
         hit = self._cache.get(key)
@@ -667,7 +712,7 @@ class Archive:
         what = f"{self.path}: clip {name!r}"
         out = dec.chunk(self._frame(name, c + 1), c, what)
         self._cache[key] = out
-        if len(self._cache) > 64:
+        if len(self._cache) > CHUNK_CACHE:
             self._cache.popitem(last=False)
         return out
 
@@ -709,16 +754,17 @@ class Archive:
         i = min(int(f), dec.frames - 1)
         w = f - i
         c = bisect.bisect_right(dec.starts_list, i) - 1
-        r, t = self._chunk(name, c)
         k = i - dec.starts_list[c]
         if w <= 0.0 or i + 1 >= dec.frames:
-            return r[k].copy(), t[k].copy()
-        if k + 1 < r.shape[0]:
-            r1, t1 = r[k + 1], t[k + 1]
+            r, t = self._rows(name, c, [k])
+            return r[0], t[0]
+        end = dec.starts_list[c + 1] if c + 1 < len(dec.starts_list) else dec.frames
+        if i + 1 < end:
+            r, t = self._rows(name, c, [k, k + 1])
+            (r0, r1), (t0, t1) = r, t
         else:
-            rn, tn = self._chunk(name, c + 1)
-            r1, t1 = rn[0], tn[0]
-        r0, t0 = r[k], t[k]
+            (r0,), (t0,) = self._rows(name, c, [k])
+            (r1,), (t1,) = self._rows(name, c + 1, [0])
         r1 = r1 * np.copysign(1.0, (r0 * r1).sum(axis=1))[:, None]  # the nearer of r1, -r1
         q = r0 + w * (r1 - r0)
         q /= np.sqrt((q * q).sum(axis=1))[:, None]

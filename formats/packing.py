@@ -50,7 +50,8 @@ def _planes(values: np.ndarray) -> bytes:
     return bytes([width]) + b"".join(planes)
 
 
-def _read_planes(buf: memoryview, pos: int, rows: int, cols: int) -> tuple[np.ndarray, int]:
+def _read_planes(buf: memoryview, pos: int, rows: int, cols: int, take: int | None = None) -> tuple[np.ndarray, int]:
+    """The block ``(rows, cols)``, or only its first ``take`` rows (``(take, cols)``)."""
     count = rows * cols
     if pos >= len(buf):
         raise CorruptDataError("chunk payload is shorter than its header says")
@@ -61,13 +62,19 @@ def _read_planes(buf: memoryview, pos: int, rows: int, cols: int) -> tuple[np.nd
     if pos + width * count > len(buf):
         raise CorruptDataError("chunk payload is shorter than its header says")
     kind = np.int32 if width < 4 else np.int64  # holds the value unsigned; int32 halves the traffic
-    u = np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(kind)
+    take = rows if take is None else min(take, rows)
+
+    def plane(at):
+        p = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at)
+        return (p if take == rows else p.reshape(cols, rows)[:, :take]).astype(kind)
+
+    u = plane(pos)
     pos += count
     for i in range(1, width):
-        u |= np.frombuffer(buf, dtype=np.uint8, count=count, offset=pos).astype(kind) << (8 * i)
+        u |= plane(pos) << (8 * i)
         pos += count
     signed = (u >> 1) ^ -(u & 1)  # zigzag inverse
-    return signed.reshape(cols, rows).T, pos  # a view: the block is column-major
+    return signed.reshape(cols, take).T, pos  # a view: the block is column-major
 
 
 def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.ndarray, resid: np.ndarray) -> bytes:
@@ -82,10 +89,11 @@ def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.n
     return b"".join(parts)
 
 
-def unpack_chunk(data: bytes):
+def unpack_chunk(data: bytes, key_rows: int | None = None):
     """(length, keys, refs (flat), key stream (K, C), residuals (N, C)); CorruptDataError on any
     inconsistency. The streams are int32 when their values fit in 24 bits (always, on real
-    clips), else int64."""
+    clips), else int64. ``key_rows``: when every frame is a key, decode only the key stream's
+    first ``key_rows`` rows (the frames up to a pose need nothing after them)."""
     buf = memoryview(data)
     if len(buf) < _HEADER.size:
         raise CorruptDataError("chunk payload shorter than its header")
@@ -100,7 +108,7 @@ def unpack_chunk(data: bytes):
         raise CorruptDataError("chunk keyframes are not increasing from its first to its last frame")
     refs, pos = _read_planes(buf, pos, 1, nref)
     refs = refs.reshape(-1)
-    ks, pos = _read_planes(buf, pos, nkeys, cols)
+    ks, pos = _read_planes(buf, pos, nkeys, cols, key_rows if nkeys == length else None)
     rs, pos = _read_planes(buf, pos, nres, cols) if nres else (np.zeros((0, cols), dtype=np.int64), pos)
     if pos != len(buf):
         raise CorruptDataError("chunk payload has bytes past its end")

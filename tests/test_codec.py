@@ -95,6 +95,28 @@ def test_frame_range_and_pose(data_dir, tmp_path):
             a.decode(name, 300, 300)
 
 
+@pytest.mark.parametrize("settings", [EncoderSettings(chunk_frames=64), EncoderSettings(residuals=False, max_error_mm=1.0)])
+def test_a_first_pose_decodes_only_its_frames_and_matches_the_whole_chunk(data_dir, tmp_path, settings):
+    clip = load_clip(data_dir / "cmu_asfamc/usc_csci520_starter/07_05-walk.amc")
+    back, path = roundtrip(clip, settings, tmp_path)
+    times = np.concatenate([np.random.default_rng(1).uniform(0, (clip.frame_count - 1) / clip.fps, 40),
+                            np.array([0, 63, 63.5, 64, 127.25, clip.frame_count - 1.5, clip.frame_count - 1]) / clip.fps])
+    with Archive(path) as a:
+        name = a.names[0]
+        cold = [a.pose(name, x) for x in times]  # first touches: partial decodes
+        assert not a._cache or settings.residuals is False or len(a._cache) < len(times)
+        for x in times:
+            a.pose(name, x)  # second touches decode whole chunks and keep them
+        for x, (r, t) in zip(times, cold):
+            r2, t2 = a.pose(name, x)
+            np.testing.assert_allclose(np.abs(np.einsum("jk,jk->j", r, r2)), 1.0, atol=1e-12)
+            np.testing.assert_allclose(t, t2, atol=1e-9)
+        i = 100  # a whole frame: the decoded frame itself
+        r, t = Archive(path).pose(name, i / clip.fps)
+        np.testing.assert_allclose(np.abs(np.einsum("jk,jk->j", r, back.rotations[i])), 1.0, atol=1e-12)
+        np.testing.assert_allclose(t, back.translations[i], atol=1e-12)
+
+
 def test_constant_tracks_are_stored_once(data_dir):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
     enc = encode_clip(clip)
