@@ -4,6 +4,7 @@
     python benchmarks/bench_codec.py sizes --effort high
     python benchmarks/bench_codec.py access     # chunked vs unchunked size, container overhead
     python benchmarks/bench_codec.py speed      # encode / decode frames per second, pose latency, memory
+    python benchmarks/bench_codec.py keys       # keyframes-only placement against the selector alone
 
 Prints measured figures; asserts nothing.
 """
@@ -22,6 +23,7 @@ import numpy as np
 
 from _common import DATA, best_time
 from mocodec.codec.encoder import EncoderSettings
+from mocodec.codec.errors import InvalidParameterError
 from mocodec.codec.metrics import shell_errors
 from mocodec.formats.acclaim import read_amc
 from mocodec.formats.container import Archive, encode_clip, write_archive
@@ -156,6 +158,38 @@ def access():
               f"attributes {size - data - st:,}")
 
 
+def _keys_only_pair(args):
+    """(clip, bound, frames, refined keys, refined bytes, selector-only keys, selector-only bytes)."""
+    path, bound = args
+    clip = load_clip(path)
+    refined = encode_clip(clip, EncoderSettings(max_error_mm=bound, residuals=False))
+    lo, hi, best = 2, clip.frame_count, None  # fewest lri-greedy keys that hold the bound alone
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            best, hi = encode_clip(clip, EncoderSettings(max_error_mm=bound, residuals=False, keyframes=mid)), mid
+        except InvalidParameterError:
+            lo = mid + 1
+    best = best or encode_clip(clip, EncoderSettings(max_error_mm=bound, residuals=False, keyframes=clip.frame_count))
+    return (clip.name, bound, clip.frame_count, refined.meta["keyframe_count"], refined.size,
+            best.meta["keyframe_count"], best.size)
+
+
+def keys_only():
+    files = (sorted((DATA / "hdm05/amc").glob("*.amc"))[:10] + sorted((DATA / "bandai_namco").glob("*.bvh"))[:10]
+             + sorted((DATA / "cmu_asfamc/usc_csci520_starter").glob("*.amc")))
+    with ProcessPoolExecutor(2) as pool:
+        rows = list(pool.map(_keys_only_pair, [(f, b) for b in (1.0, 5.0) for f in files]))
+    print(f"keyframes only (--no-residuals), {len(files)} clips: the encoder's placement (2 % selector keys, then keys "
+          f"where the decoded motion breaks the bound) against the fewest lri-greedy keys that hold it alone")
+    for b in (1.0, 5.0):
+        sel = [r for r in rows if r[1] == b]
+        frames = sum(r[2] for r in sel)
+        rk, rb, sk, sb = (sum(r[i] for r in sel) for i in (3, 4, 5, 6))
+        print(f"{b:g} mm: refined {rk:,} keys of {frames:,} frames, {rb:,} bytes; selector alone {sk:,} keys, {sb:,} bytes; "
+              f"refined / alone = {rb / sb:.3f}")
+
+
 def speed():
     src = read_amc(DATA / "cmu_asfamc/usc_csci520_starter/135_06-martialArts.amc")
     reps = -(-10_000 // src.frame_count)
@@ -215,4 +249,4 @@ if __name__ == "__main__":
         if w == "sizes":
             sizes(EncoderSettings(effort=effort))
         else:
-            {"access": access, "speed": speed}[w]()
+            {"access": access, "speed": speed, "keys": keys_only}[w]()

@@ -393,29 +393,54 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
     return _with_ends(_select(clip, wanted, settings.method), starts, ends)
 
 
+# Keys-only: the selector seeds this share of the frames, then the encoder inserts keys where the
+# decoded motion breaks the bound. Measured on six clips at 1 and 5 mm: 17 % and 41 % smaller
+# than the fewest selector keys that hold the bound, and seeds from 2 % to 20 % within 1 %.
+KEYS_ONLY_SEED = 0.02
+
+
 def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats):
-    """Keyframes only: fine lattice (a fifth of the bound), then the fewest keys that hold it."""
+    """Keyframes only: a fine lattice (a fifth of the bound); then either the requested number
+    of keys from the selector, or the selector's keys for 2 % of the frames refined where the
+    keys-only decode breaks the bound (`_refine_keys`)."""
     frames = clip.frame_count
     lat, _ = _search_scale(lattice_for, lambda lat: check(lat, np.arange(frames), True), 0.2 * bound, stats)
     wanted = _key_count(settings, frames)
-
-    def keys_for(count):
-        return _with_ends(_select(clip, count, settings.method), starts, ends)
-
     if wanted is not None:
-        keys = keys_for(wanted)
-        return lat, keys, check(lat, keys, False)
-    lo, hi = 2, frames  # fewest keys whose keys-only decode holds the bound (all frames always do)
-    best = np.arange(frames)
-    while lo < hi:
-        mid = (lo + hi) // 2
-        keys = keys_for(mid)
+        keys = _with_ends(_select(clip, wanted, settings.method), starts, ends)
+        err = check(lat, keys, False)
+        if float(err.max()) > bound:
+            t, j = np.unravel_index(int(np.argmax(err)), err.shape)
+            mm = clip.unit.mm
+            raise InvalidParameterError(
+                f"clip {clip.name!r}: {keys.size} keyframes without residuals cannot meet the bound of "
+                f"{settings.max_error_mm:g} mm (worst {float(err[t, j]) * mm:.3g} mm at joint "
+                f"{clip.skeleton.names[j]!r}, frame {t}); leave out --keyframes/--keyframe-ratio to let the encoder "
+                f"place as many as the bound needs, loosen --max-error, or keep the residuals")
+        return lat, keys, err
+    seed = _with_ends(_select(clip, max(2, int(KEYS_ONLY_SEED * frames)), settings.method), starts, ends)
+    keys, err = _refine_keys(lat, seed, check, bound, stats)
+    return lat, keys, err
+
+
+def _refine_keys(lat, keys, check, bound, stats):
+    """Insert the worst frame of every segment between keys where the keys-only decode breaks
+    the bound, until it holds nowhere. Keys decode to their lattice values, within the bound,
+    so every round adds a frame to each failing segment and the loop ends (at the latest with
+    every frame a key)."""
+    keys = np.unique(keys)
+    while True:
+        err = check(lat, keys, False)
         stats["passes"] += 1
-        if float(check(lat, keys, False).max()) <= bound:
-            best, hi = keys, mid
-        else:
-            lo = mid + 1
-    return lat, best, check(lat, best, False)
+        worst = err.max(axis=1)  # (T,) worst joint of each frame
+        over = np.nonzero(worst > bound)[0]
+        if over.size == 0:
+            return keys, err
+        seg = np.searchsorted(keys, over, side="right") - 1
+        order = np.lexsort((-worst[over], seg))  # by segment, worst first
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = seg[order][1:] != seg[order][:-1]
+        keys = np.union1d(keys, over[order][first])
 
 
 def _entropy_bytes(plan: Plan) -> float:

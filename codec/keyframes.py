@@ -36,9 +36,10 @@ from .lri import lri_features
 from .metrics import _world_points
 from .spline import hermite, interpolate_keys
 
-__all__ = ["select_keyframes", "METHODS", "pca_reduce", "paper_pick"]
+__all__ = ["select_keyframes", "insertion_order", "METHODS", "GREEDY_METHODS", "pca_reduce", "paper_pick"]
 
 METHODS = ("lri", "cartesian", "uniform", "greedy", "optimal", "lri-greedy")
+GREEDY_METHODS = ("greedy", "lri-greedy")
 PCA_VARIANCE = 0.95
 SEED = 0
 
@@ -76,8 +77,8 @@ def select_keyframes(clip, count: int, method: str = "greedy", *, details: dict 
         return np.arange(frames)
     if method == "uniform":
         return uniform(frames, count)
-    if method == "greedy":
-        return _greedy(clip, count)
+    if method in GREEDY_METHODS:
+        return np.sort(insertion_order(clip, count, method, details))
     if method == "optimal":
         return _optimal(clip, count, details)
     if method == "cartesian":
@@ -88,9 +89,33 @@ def select_keyframes(clip, count: int, method: str = "greedy", *, details: dict 
     if reduced is None:  # every frame identical: no feature separates them
         details["note"] = "all frames identical; evenly spaced frames returned"
         return uniform(frames, count)
-    if method == "lri-greedy":
-        return _greedy_insert(frames, count, _feature_error(reduced))
     return paper_pick(reduced, count)
+
+
+def insertion_order(clip, count: int, method: str = "lri-greedy", details: dict | None = None) -> np.ndarray:
+    """The first ``count`` keyframes of a greedy method in the order it inserts them (the two
+    ends first). Greedy insertion never revisits a choice, so the keys for any smaller count are
+    the first ones of this order: one run serves a search over counts."""
+    count = check_count(clip, count)
+    details = {} if details is None else details
+    frames = clip.frame_count
+    if method == "greedy":
+        error = _pose_error_fn(clip)
+    elif method == "lri-greedy":
+        reduced = pca_reduce(lri_features(world_positions(clip, end_sites=True), clip.skeleton), details)
+        if reduced is None:  # every frame identical: no feature separates them
+            details["note"] = "all frames identical; evenly spaced frames returned (widest gap split first)"
+            error = None
+        else:
+            error = _feature_error(reduced)
+    else:
+        raise InvalidParameterError(f"insertion order needs a greedy method ({', '.join(GREEDY_METHODS)}), got {method!r}")
+    order = [0, frames - 1]
+    if error is None:
+        _fill_gaps(np.array(order), count, order)
+    else:
+        _greedy_insert(frames, count, error, order=order)
+    return np.array(order[:count], dtype=np.int64)
 
 
 def uniform(frames: int, count: int) -> np.ndarray:
@@ -165,19 +190,23 @@ def paper_pick(reduced: np.ndarray, count: int, seed: int = SEED) -> np.ndarray:
     return keys
 
 
-def _fill_gaps(keys: np.ndarray, count: int) -> np.ndarray:
+def _fill_gaps(keys: np.ndarray, count: int, order: list | None = None) -> np.ndarray:
+    """Split the widest gap until ``count`` keys (appending each new key to ``order``)."""
     keys = list(keys)
     while len(keys) < count:
         gaps = np.diff(keys)
         g = int(np.argmax(gaps))
         keys.insert(g + 1, keys[g] + gaps[g] // 2)
+        if order is not None:
+            order.append(keys[g + 1])
     return np.array(keys, dtype=np.int64)
 
 
-def _greedy_insert(frames: int, count: int, error, keys=None) -> np.ndarray:
+def _greedy_insert(frames: int, count: int, error, keys=None, order: list | None = None) -> np.ndarray:
     """Insert, until ``count`` keys, the frame of largest ``error(keys, query) -> (N,)``.
 
-    Starts from ``keys`` (default: the first and last frame).
+    Starts from ``keys`` (default: the first and last frame); each inserted frame is appended
+    to ``order`` when given.
     """
     keys = [0, frames - 1] if keys is None else [int(k) for k in keys]
     err = np.zeros(frames)
@@ -187,9 +216,11 @@ def _greedy_insert(frames: int, count: int, error, keys=None) -> np.ndarray:
     while len(keys) < count:
         f = int(np.argmax(err))
         if err[f] <= 0.0:  # exact already: fill evenly, deterministic
-            return _fill_gaps(np.array(keys), count)
+            return _fill_gaps(np.array(keys), count, order)
         pos = int(np.searchsorted(keys, f))
         keys.insert(pos, f)
+        if order is not None:
+            order.append(f)
         err[f] = 0.0
         # a key changes the tangents of its neighbours: segments from key pos-2 to pos+2 move
         lo = keys[max(pos - 2, 0)]
@@ -223,9 +254,6 @@ def _pose_error_fn(clip):
 
     return error
 
-
-def _greedy(clip, count: int) -> np.ndarray:
-    return _greedy_insert(clip.frame_count, count, _pose_error_fn(clip))
 
 
 def _optimal(clip, count: int, details: dict) -> np.ndarray:

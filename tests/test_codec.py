@@ -65,6 +65,18 @@ def test_keyframes_only_meets_the_bound_by_placement(data_dir, tmp_path, method)
     assert not info["residuals"] and 2 <= info["keyframe_count"] < clip.frame_count
 
 
+def test_keyframes_only_refines_where_the_selector_alone_fails(data_dir, tmp_path):
+    """The encoder's placement: the selector's keys for 2 % of the frames, then keys inserted
+    wherever the decoded motion breaks the bound. It holds the bound with fewer keys than the
+    selector needs alone: on the walk below, 496 of 517 keys at 5 mm."""
+    clip = load_clip(data_dir / "cmu_asfamc/usc_csci520_starter/07_05-walk.amc")
+    enc = encode_clip(clip, EncoderSettings(max_error_mm=5.0, residuals=False))
+    count = enc.meta["keyframe_count"]
+    assert enc.meta["max_error_mm"] <= 5.0 and count < 0.8 * clip.frame_count
+    with pytest.raises(InvalidParameterError, match="cannot meet the bound"):  # the selector's own keys, as many
+        encode_clip(clip, EncoderSettings(max_error_mm=5.0, residuals=False, keyframes=count))
+
+
 def test_high_effort_is_no_larger_and_keeps_the_bound(data_dir, tmp_path):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
     base = encode_clip(clip, EncoderSettings())

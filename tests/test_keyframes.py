@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from mocodec.codec.clip import Clip
 from mocodec.codec.errors import InvalidParameterError
-from mocodec.codec.keyframes import METHODS, _cosine_ranking, pca_reduce, select_keyframes
+from mocodec.codec.keyframes import METHODS, _cosine_ranking, insertion_order, pca_reduce, select_keyframes
 from mocodec.codec.kinematics import world_positions
 from mocodec.codec.lri import lri_features
 from mocodec.codec.metrics import pose_error
@@ -95,6 +95,17 @@ def test_every_method_returns_sorted_keys_with_both_ends(data_dir, method, path)
 def test_paper_method_is_deterministic(data_dir):
     clip = load_clip(data_dir / SOME[0])
     np.testing.assert_array_equal(select_keyframes(clip, 7, "lri"), select_keyframes(clip, 7, "lri"))
+
+
+@pytest.mark.parametrize("method", ["greedy", "lri-greedy"])
+def test_greedy_keys_for_fewer_frames_are_the_first_of_the_insertion_order(data_dir, method):
+    clip = load_clip(data_dir / SOME[0])
+    order = insertion_order(clip, 60, method)
+    assert list(order[:2]) == [0, clip.frame_count - 1] and np.unique(order).size == 60
+    for count in (2, 3, 17, 60):
+        np.testing.assert_array_equal(np.sort(order[:count]), select_keyframes(clip, count, method))
+    with pytest.raises(InvalidParameterError, match="greedy method"):
+        insertion_order(clip, 10, "uniform")
 
 
 def test_error_driven_methods_beat_the_paper_on_reconstruction(data_dir):

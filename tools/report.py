@@ -113,13 +113,17 @@ def measure_clip(task) -> dict:
     }
     raw7 = clip.frame_count * clip.joint_count * 7 * 4
     raw10 = clip.frame_count * clip.joint_count * 10 * 4
-    rows = []
+    rows, failed = [], []
     anchors = acl.get(clip.name, {})
     with tempfile.TemporaryDirectory() as d:
         for s in settings_list:
             settings = EncoderSettings(**s)
             t = time.perf_counter()
-            enc = encode_clip(clip, settings)
+            try:
+                enc = encode_clip(clip, settings)
+            except MocodecError as e:  # e.g. too few keyframes for the bound without residuals
+                failed.append(f"{settings.max_error_mm:g} mm, {settings.method}, keyframe ratio {settings.keyframe_ratio}: {e}")
+                continue
             encode_s = time.perf_counter() - t
             out = Path(d) / "c.mch5"
             write_archive(out, [enc])
@@ -152,7 +156,7 @@ def measure_clip(task) -> dict:
                 "max_rotation_deg": float(rot.max()), "max_velocity_mm_s": vmax, "rms_velocity_mm_s": vrms,
                 "encode_s": encode_s, "decode_s": decode_s,
             })
-    return {"path": str(path), "rows": rows}
+    return {"path": str(path), "rows": rows, "failed": failed}
 
 
 def settings_grid(max_errors, ratios, methods, residuals=True, effort="default") -> list[dict]:
@@ -180,6 +184,7 @@ def report_rows(paths, settings_list, opts=None, jobs=None, progress=None, ancho
             skipped.append((res["path"], res["error"].splitlines()[0]))
         else:
             rows.extend(res["rows"])
+            skipped.extend((res["path"], f"setting {why}") for why in res.get("failed", []))
     return rows, skipped, interrupted
 
 
@@ -322,7 +327,9 @@ def cmd_report(args) -> int:
                 print(format_totals(totals(rows)))
         for p, reason in skipped:
             print(f"skipped {p}: {reason}")
-        print(f"{len({r['path'] for r in rows})} clips measured, {len(skipped)} skipped"
+        settings_failed = sum(reason.startswith("setting ") for _, reason in skipped)
+        print(f"{len({r['path'] for r in rows})} clips measured, {len(skipped) - settings_failed} skipped"
+              + (f", {settings_failed} clip settings failed" if settings_failed else "")
               + (" (interrupted: the rows above are those finished)" if interrupted else "")
               + (f"; wrote {args.plot}" if args.plot and rows else "") + (f"; wrote {args.csv}" if args.csv else ""))
     return 130 if interrupted else 0
