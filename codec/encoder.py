@@ -40,7 +40,9 @@ class EncoderSettings:
         keyframes: number of keyframes; None lets the encoder choose the smallest file.
         keyframe_ratio: keyframes as a fraction of frames (instead of ``keyframes``).
         method: keyframe selector (`keyframes.METHODS`), default ``lri-greedy``.
-        residuals: False for keyframes only: the bound is met by keyframe placement alone.
+        residuals: False for keyframes only: the bound is met by keyframe placement alone. True
+            allows residuals; from 0.25 mm up the encoder also tries keyframes only and keeps the
+            smaller plan, which the file then records.
         chunk_frames: target frames per chunk, the unit of random access (default 256).
         effort: ``"default"``, or ``"high"`` to also grow each joint's step while the checked
             bound still holds (about 20-40 more quantization passes: smaller, slower); the
@@ -255,17 +257,24 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
         return _measure(sk, world, r, t, shell)
 
     stats: dict = {"passes": 0}
-    if settings.residuals:
+    residuals = settings.residuals
+    if residuals:
         lat, err = _search_scale(lattice_for, lambda lat: check(lat, None, True), bound, stats)
         if settings.effort == "high":
             lat = _grow_steps(lat, lattice_with, lambda lat: check(lat, None, True), bound, stats)
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
+        if _key_count(settings, frames) is None and settings.max_error_mm >= KEYS_ONLY_FROM_MM and frames > 2:
+            # at looser bounds a keyframes-only plan is often smaller: keep whichever is
+            alt_lat, alt_keys, alt_err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
+            if size_of(Plan(alt_lat, alt_keys, starts, const_rot, const_tr, 0.0, 0, 0, False)) < size_of(
+                    Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)):
+                lat, keys, err, residuals = alt_lat, alt_keys, alt_err, False
     else:
         lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
-    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, settings.residuals, stats)
+    plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, residuals, stats)
     plan.bases = basis_quats
     # the final check, on the motion rebuilt from the chosen streams exactly as decoded
-    if settings.residuals:  # the lattice decodes the same whatever the keys: err stands
+    if residuals:  # the lattice decodes the same whatever the keys: err stands
         plan.decoded = (lat.decoded_rotations, lat.decoded_translations)
     else:
         plan.decoded = rebuild(lat, keys, starts, frames, False, const_rot, const_tr)
@@ -397,14 +406,22 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
 # decoded motion breaks the bound. Measured on six clips at 1 and 5 mm: 17 % and 41 % smaller
 # than the fewest selector keys that hold the bound, and seeds from 2 % to 20 % within 1 %.
 KEYS_ONLY_SEED = 0.02
+# The share of the bound the key values' lattice takes; interpolation between keys has the rest.
+# On six clips at 1 and 5 mm: 0.2 -> 164,061 and 75,474 bytes, 0.6 -> 131,788 and 63,052, 0.8 ->
+# 129,670 and 64,842: a coarser lattice makes keys cheaper by more than it makes them denser.
+KEYS_ONLY_LATTICE = 0.6
+# From this bound up, an encoder allowed residuals also tries a keyframes-only plan and keeps the
+# smaller. On 12 dev clips keys-only was smaller on 0 at 0.1 mm, 6 at 0.3 mm, 9 at 1 mm and all
+# at 10 mm (by 32 % in total there); below, trying would only cost encode time.
+KEYS_ONLY_FROM_MM = 0.25
 
 
 def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats):
-    """Keyframes only: a fine lattice (a fifth of the bound); then either the requested number
+    """Keyframes only: a lattice within 0.6 of the bound; then either the requested number
     of keys from the selector, or the selector's keys for 2 % of the frames refined where the
     keys-only decode breaks the bound (`_refine_keys`)."""
     frames = clip.frame_count
-    lat, _ = _search_scale(lattice_for, lambda lat: check(lat, np.arange(frames), True), 0.2 * bound, stats)
+    lat, _ = _search_scale(lattice_for, lambda lat: check(lat, np.arange(frames), True), KEYS_ONLY_LATTICE * bound, stats)
     wanted = _key_count(settings, frames)
     if wanted is not None:
         keys = _with_ends(_select(clip, wanted, settings.method), starts, ends)

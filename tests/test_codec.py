@@ -77,6 +77,16 @@ def test_keyframes_only_refines_where_the_selector_alone_fails(data_dir, tmp_pat
         encode_clip(clip, EncoderSettings(max_error_mm=5.0, residuals=False, keyframes=count))
 
 
+def test_at_loose_bounds_the_encoder_keeps_keyframes_only_when_smaller(data_dir, tmp_path):
+    clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
+    auto = encode_clip(clip, EncoderSettings(max_error_mm=10.0))
+    keys_only = encode_clip(clip, EncoderSettings(max_error_mm=10.0, residuals=False))
+    assert auto.meta["residuals"] is False and auto.size == keys_only.size
+    back, _ = roundtrip(clip, EncoderSettings(max_error_mm=10.0), tmp_path)
+    assert shell_mm(clip, back).max() <= 10.0
+    assert encode_clip(clip, EncoderSettings()).meta["residuals"] is True  # 0.1 mm: not even tried
+
+
 def test_high_effort_is_no_larger_and_keeps_the_bound(data_dir, tmp_path):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
     base = encode_clip(clip, EncoderSettings())

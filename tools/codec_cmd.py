@@ -226,7 +226,8 @@ def add_parsers(sub, add_input_options) -> None:
     p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"keyframe selector (default: {DEFAULT_METHOD})")
     p.add_argument("--no-residuals", action="store_true",
                    help="keyframes only, as an engine that interpolates keys receives them: the bound is met by "
-                        "keyframe placement alone (default: keyframes plus residuals)")
+                        "keyframe placement alone (default: keyframes plus residuals; from a bound of 0.25 mm "
+                        "up the encoder keeps keyframes only where that is smaller)")
     p.add_argument("--chunk-frames", type=int, default=256, metavar="N",
                    help="frames per chunk, the unit of random access (default: 256)")
     p.add_argument("--effort", choices=["default", "high"], default="default",

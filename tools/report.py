@@ -37,7 +37,7 @@ __all__ = ["measure_clip", "report_rows", "format_rows", "plot_report", "add_par
 SUMMARY = ["clip", "max_error_mm", "method", "keyframe_ratio", "bytes", "ratio", "ratio_vs_xz", "acl_bytes",
            "shell_max_mm", "shell_over_fraction", "max_mm", "rms_mm", "max_velocity_mm_s", "encode_s", "decode_s"]
 COLUMNS = ["clip", "path", "frames", "joints", "fps", "max_error_mm", "method", "keyframe_ratio", "residuals",
-           "bytes", "file_bytes", "keyframes", "raw7_bytes", "raw10_bytes", "source_bytes", "gzip_bytes", "xz_bytes",
+           "stored_residuals", "bytes", "file_bytes", "keyframes", "raw7_bytes", "raw10_bytes", "source_bytes", "gzip_bytes", "xz_bytes",
            "zstd_bytes", "ratio", "ratio_acl_basis", "ratio_vs_source", "ratio_vs_gzip", "ratio_vs_xz", "ratio_vs_zstd",
            "acl_bytes", "acl_max_error_mm", "max_mm", "rms_mm", "shell_max_mm", "shell_p99_mm", "shell_over_fraction",
            "max_rotation_deg", "max_velocity_mm_s", "rms_velocity_mm_s", "encode_s", "decode_s"]
@@ -144,6 +144,7 @@ def measure_clip(task) -> dict:
                 "clip": clip.name, "path": str(path), "frames": clip.frame_count, "joints": clip.joint_count, "fps": clip.fps,
                 "max_error_mm": settings.max_error_mm, "method": settings.method,
                 "keyframe_ratio": settings.keyframe_ratio, "residuals": settings.residuals,
+                "stored_residuals": bool(enc.meta["residuals"]),  # False where keyframes only came out smaller
                 "bytes": size, "file_bytes": out.stat().st_size, "keyframes": enc.meta["keyframe_count"],
                 "raw7_bytes": raw7, "raw10_bytes": raw10, "source_bytes": len(source), **baselines,
                 "ratio": raw7 / size, "ratio_acl_basis": raw10 / size, "ratio_vs_source": len(source) / size,
