@@ -403,8 +403,9 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
 
 
 # Keys-only: the selector seeds this share of the frames, then the encoder inserts keys where the
-# decoded motion breaks the bound. Measured on six clips at 1 and 5 mm: 17 % and 41 % smaller
-# than the fewest selector keys that hold the bound, and seeds from 2 % to 20 % within 1 %.
+# decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.849 and 0.702 of the bytes
+# of the fewest selector keys that hold the bound (benchmarks/bench_codec.py keys); seeds from
+# 2 % to 20 % of the frames gave results within 1 % of each other.
 KEYS_ONLY_SEED = 0.02
 # The share of the bound the key values' lattice takes; interpolation between keys has the rest.
 # On six clips at 1 and 5 mm: 0.2 -> 164,061 and 75,474 bytes, 0.6 -> 131,788 and 63,052, 0.8 ->
