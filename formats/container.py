@@ -321,27 +321,32 @@ _DICTIONARY_SAMPLE = 8 << 20  # train on at most this many bytes of frames, spre
 
 def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = False):
     """``(dictionary content, frames recompressed with it)`` if that is smaller than the frames
-    as they are by 1 % or more (or ``always``, where training succeeds), else None. Frames are
-    decompressed a clip at a time, and training sees a sample of at most 8 MiB of them."""
+    as they are by 1 % or more (or ``always``, where training succeeds), else None. Training
+    and the choice of dictionary size see a sample of at most ~8 MiB of frames; then the frames
+    are recompressed once, a clip at a time."""
     flat = [fr for frames in stored for fr in frames]
     every = max(1, -(-sum(len(fr) for fr in flat) * 4 // _DICTIONARY_SAMPLE))  # ~4x raw to stored
-    samples = [_decompress(fr, "a frame being written") for fr in flat[::every]]
-    before = sum(len(fr) for fr in flat)
+    picked = flat[::every]
+    samples = [_decompress(fr, "a frame being written") for fr in picked]
     best = None
     for size in DICTIONARY_SIZES:
         try:
             d = zstandard.train_dictionary(size, samples, level=level)
         except zstandard.ZstdError:  # too few or too small samples to train on
             continue
-        content = d.as_bytes()
         c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
-        out = [[c.compress(_decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
-        after = sum(len(fr) for frames in out for fr in frames) + len(_compress(content))
-        if best is None or after < best[0]:
-            best = (after, content, out)
-    if best is None or (best[0] > 0.99 * before and not always):
+        cost = sum(len(c.compress(x)) for x in samples) + len(_compress(d.as_bytes())) / every
+        if best is None or cost < best[0]:
+            best = (cost, d)
+    if best is None:
         return None
-    return best[1], best[2]
+    d = best[1]
+    c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
+    out = [[c.compress(_decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
+    after = sum(len(fr) for frames in out for fr in frames) + len(_compress(d.as_bytes()))
+    if after > 0.99 * sum(len(fr) for fr in flat) and not always:
+        return None
+    return d.as_bytes(), out
 
 
 # -- reading ------------------------------------------------------------------------------------
