@@ -510,6 +510,8 @@ CHUNK_CACHE = 64  # decoded chunks an open file keeps for poses (~250 KB each fo
 def _exact_in_float(d: np.ndarray, length: int) -> bool:
     """Whether every partial sum of integrating second differences ``d`` twice over ``length``
     frames stays below 2**53, so float64 sums are exact integers (always, on real clips)."""
+    if d.dtype == np.int32 and length < 46_000:  # planes of at most 3 bytes: |d| < 2**23, no pass needed
+        return True
     top = int(np.abs(d).max()) if d.size else 0
     return top * (1 + length * (length + 1) // 2) < 2**53
 
