@@ -148,6 +148,19 @@ def _coded_tracks(clip, tol: float, lever: np.ndarray):
     return rot_joints, tr_joints
 
 
+def _snapped_translations(clip, tr_joints, tol: float) -> np.ndarray:
+    """The translations uncoded joints keep, ``(J, 3)``: the first frame's, or the joint's rest
+    offset where that is within ``tol``. Exporters write position channels equal to the offset
+    plus noise (Bandai: 1e-6 cm); the offset stores as the skeleton's own short numbers, and the
+    final check covers the difference."""
+    const = clip.translations[0].copy()
+    offsets = clip.skeleton.offsets
+    near = np.abs(const - offsets).max(axis=1) <= tol
+    near[tr_joints] = False
+    const[near] = offsets[near]
+    return const
+
+
 def _chunk_starts(frames: int, chunk_frames: int) -> np.ndarray:
     count = max(1, int(round(frames / chunk_frames)))
     return np.unique(np.round(np.linspace(0, frames, count + 1)[:-1]).astype(np.int64))
@@ -235,7 +248,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     lever = levers(sk, shell)
     rot_joints, tr_joints = _coded_tracks(clip, 0.01 * bound, lever)
     const_rot = clip.rotations[0].copy()
-    const_tr = clip.translations[0].copy()
+    const_tr = _snapped_translations(clip, tr_joints, 0.01 * bound)
     starts = _chunk_starts(frames, int(settings.chunk_frames))
     ends = np.append(starts[1:] - 1, frames - 1)
     size_of = size_of or _entropy_bytes
@@ -243,7 +256,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     bases, basis_quats = chart_bases(clip.rotations, rot_joints)
 
     def lattice_with(rs, ts):
-        lat = quantize(sk, world[0], world[1], clip.rotations, clip.translations, rot_joints, rs, tr_joints, ts, starts, bases)
+        lat = quantize(sk, world[0], world[1], clip.rotations, const_tr[None], rot_joints, rs, tr_joints, ts, starts, bases)
         _check_range(lat, settings)
         return lat
 

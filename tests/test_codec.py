@@ -177,7 +177,13 @@ def test_a_still_clip_codes_no_tracks(data_dir, tmp_path, settings):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
     still = clip.with_motion(np.repeat(clip.rotations[:1], 50, 0), np.repeat(clip.translations[:1], 50, 0))
     back, path = roundtrip(still, settings, tmp_path)
-    assert shell_mm(still, back).max() <= 1e-9
+    # rotations exactly; position channels within 1 % of the bound of their offsets snap to them
+    np.testing.assert_array_equal(back.rotations, still.rotations)
+    off = clip.skeleton.offsets
+    snapped = np.abs(still.translations[0] - off).max(axis=1) <= 0.01 * settings.max_error_mm / clip.unit.mm
+    np.testing.assert_array_equal(back.translations[:, snapped], np.broadcast_to(off[snapped], (50, snapped.sum(), 3)))
+    np.testing.assert_array_equal(back.translations[:, ~snapped], still.translations[:, ~snapped])
+    assert snapped.sum() > 10 and shell_mm(still, back).max() <= 0.05 * settings.max_error_mm  # summed down chains
     with Archive(path) as a:
         meta = a.info(a.names[0])
     assert meta["rotation_joints"] == [] and meta["translation_joints"] == []
