@@ -104,9 +104,7 @@ def sizes(settings=EncoderSettings(), jobs=2):
 def stored_bytes(path) -> int:
     """The bytes of the file's datasets: its clips, the skeletons they share and the dictionary."""
     with Archive(path) as a:
-        f = a._file
-        shared = sum(ds.size for ds in f.get("skeletons", {}).values()) + (f["dictionary"].size if "dictionary" in f else 0)
-        return sum(ds.size for ds in f["clips"].values()) + shared
+        return sum(a._file["clips"][n].size for n in a.names) + sum(a.shared_bytes().values())
 
 
 def structure_bytes(path) -> int:

@@ -21,7 +21,7 @@ import json
 import re
 import threading
 import zlib
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +70,13 @@ def _compressor(level: int):
 
 def _compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
     return _compressor(level).compress(data)
+
+
+def _decompressor():
+    d = _contexts.__dict__.get("decompressor")
+    if d is None:
+        d = _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
+    return d
 
 
 @dataclass
@@ -269,33 +276,27 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                 f.attrs["config"] = _fixed(configs.pop())
             # a skeleton that two or more clips share is stored once, in /skeletons
             skeleton_of = [json.dumps(enc.meta["skeleton"], sort_keys=True) for enc in clips]
-            counts: dict = {}
-            for key in skeleton_of:
-                counts[key] = counts.get(key, 0) + 1
+            counts = Counter(skeleton_of)
             refs = {key: str(n) for n, key in enumerate(k for k, c in counts.items() if c >= 2)}
             if refs:
                 sg = f.create_group("skeletons")
                 for key, ref in refs.items():
-                    frame = _compress(pack_meta({"skeleton": json.loads(key)}))
-                    ds = sg.create_dataset(ref, data=np.frombuffer(frame, dtype=np.uint8))
-                    ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
+                    _write_frame(sg, ref, _compress(pack_meta({"skeleton": json.loads(key)})))
+            levels = [_level_for(enc.config["settings"].get("effort")) for enc in clips]
             stored = []
-            for enc, key in zip(clips, skeleton_of):
+            for enc, key, level in zip(clips, skeleton_of, levels):
                 frames = enc.frames
                 if key in refs:
                     meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
                     meta["skeleton_ref"] = refs[key]
-                    frames = [_compress(pack_meta(meta), _level_for(enc.config["settings"].get("effort")))] + frames[1:]
+                    frames = [_compress(pack_meta(meta), level)] + frames[1:]
                 stored.append(frames)
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
             use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
-            level = max(_level_for(enc.config["settings"].get("effort")) for enc in clips)
-            trained = _train_dictionary(stored, level, always=dictionary is True) if use else None
+            trained = _train_dictionary(stored, max(levels), always=dictionary is True) if use else None
             if trained is not None:
                 content, stored = trained
-                frame = _compress(content)
-                ds = f.create_dataset("dictionary", data=np.frombuffer(frame, dtype=np.uint8))
-                ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
+                _write_frame(f, "dictionary", _compress(content))
             for enc, frames in zip(clips, stored):
                 name = _clip_name(enc.name, taken)
                 data = b"".join(frames)
@@ -310,6 +311,19 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     ds.attrs["config"] = _fixed(json.dumps(enc.config, sort_keys=True, separators=(",", ":")))
                 names[enc.name] = name
     return names
+
+
+def _write_frame(group, name: str, frame: bytes) -> None:
+    """A dataset holding one zstd frame, with its CRC-32 (shared skeletons, the dictionary)."""
+    ds = group.create_dataset(name, data=np.frombuffer(frame, dtype=np.uint8))
+    ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
+
+
+def _read_frame(ds, where: str) -> bytes:
+    """The checked, decompressed content of a `_write_frame` dataset."""
+    if "crc32" not in ds.attrs:
+        raise FormatError(f"{where} has no crc32")
+    return _decompress(_verified(ds[()].tobytes(), int(ds.attrs["crc32"]), where), where)
 
 
 # An archive of many clips shares their byte statistics: a dictionary trained on its own frames
@@ -337,11 +351,10 @@ def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = Fals
         c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
         cost = sum(len(c.compress(x)) for x in samples) + len(_compress(d.as_bytes())) / every
         if best is None or cost < best[0]:
-            best = (cost, d)
+            best = (cost, d, c)
     if best is None:
         return None
-    d = best[1]
-    c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
+    _, d, c = best
     out = [[c.compress(_decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
     after = sum(len(fr) for frames in out for fr in frames) + len(_compress(d.as_bytes()))
     if after > 0.99 * sum(len(fr) for fr in flat) and not always:
@@ -354,11 +367,7 @@ def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = Fals
 
 def _decompress(frame: bytes, what: str, dctx=None) -> bytes:
     try:
-        if dctx is None:
-            dctx = _contexts.__dict__.get("decompressor")
-            if dctx is None:
-                dctx = _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
-        return dctx.decompress(frame)
+        return (_decompressor() if dctx is None else dctx).decompress(frame)
     except zstandard.ZstdError as e:
         raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
 
@@ -653,10 +662,7 @@ class Archive:
         if ds is None:
             return None
         where = f"{self.path}: the zstd dictionary"
-        if "crc32" not in ds.attrs:
-            raise FormatError(f"{where} has no crc32")
-        frame = ds[()].tobytes()
-        content = _decompress(_verified(frame, int(ds.attrs["crc32"]), where), where)
+        content = _read_frame(ds, where)
         try:
             return zstandard.ZstdDecompressor(dict_data=zstandard.ZstdCompressionDict(content))
         except zstandard.ZstdError as e:
@@ -670,12 +676,8 @@ class Archive:
         group = self._file.get("skeletons")
         if group is None or str(ref) not in group:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
-        ds = group[str(ref)]
-        if "crc32" not in ds.attrs:
-            raise FormatError(f"{what}: skeleton {ref!r} has no crc32")
-        frame = ds[()].tobytes()
         where = f"{self.path}: skeleton {ref!r}"
-        data = _decompress(_verified(frame, int(ds.attrs["crc32"]), where), where)
+        data = _read_frame(group[str(ref)], where)
         skeleton = unpack_meta(data, where).get("skeleton")
         if not isinstance(skeleton, dict):
             raise FormatError(f"{where}: no skeleton in it")

@@ -71,9 +71,10 @@ def main():
         make(path)
         manifest[name] = {"error": error, "match": match}
 
-    def copy_then(fn):
+    def copy_then(fn, source=base):
+        """A maker of an invalid vector: a copy of the valid ``source``, then ``fn`` on it."""
         def make(path):
-            shutil.copy(base, path)
+            shutil.copy(source, path)
             with h5py.File(path, "r+") as f:
                 fn(f)
         return make
@@ -118,26 +119,17 @@ def main():
 
     bad("bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_meta))
 
-    def shared_then(fn):
-        def make(path):
-            shutil.copy(shared, path)
-            with h5py.File(path, "r+") as f:
-                fn(f)
-        return make
-
     def flip_skeleton(f):
         ds = f["skeletons"]["0"]
         ds[5] = ds[5] ^ 0x21
 
-    bad("corrupted_skeleton.mch5", "CorruptDataError", "checksum mismatch", shared_then(flip_skeleton))
-    def flip_dictionary(path):
-        shutil.copy(with_dict, path)
-        with h5py.File(path, "r+") as f:
-            ds = f["dictionary"]
-            ds[7] = ds[7] ^ 0x10
+    bad("corrupted_skeleton.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_skeleton, shared))
+    def flip_dictionary(f):
+        ds = f["dictionary"]
+        ds[7] = ds[7] ^ 0x10
 
-    bad("corrupted_dictionary.mch5", "CorruptDataError", "checksum mismatch", flip_dictionary)
-    bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", shared_then(lambda f: f.__delitem__("skeletons")))
+    bad("corrupted_dictionary.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_dictionary, with_dict))
+    bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", copy_then(lambda f: f.__delitem__("skeletons"), shared))
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
 
