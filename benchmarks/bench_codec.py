@@ -104,7 +104,7 @@ def sizes(settings=EncoderSettings(), jobs=2):
 def stored_bytes(path) -> int:
     """The bytes of the file's datasets: its clips, the skeletons they share and the dictionary."""
     with Archive(path) as a:
-        return sum(a._file["clips"][n].size for n in a.names) + sum(a.shared_bytes().values())
+        return sum(a.info(n)["bytes"] for n in a.names) + sum(a.shared_bytes().values())
 
 
 def structure_bytes(path) -> int:
@@ -121,7 +121,7 @@ def structure_bytes(path) -> int:
             if isinstance(obj, h5py.Dataset):
                 content += obj.nbytes
 
-        f.visititems(count)  # /clips and /skeletons
+        f.visititems(count)  # datasets, and /skeletons
     return size - content
 
 
@@ -143,7 +143,7 @@ def access():
         size = p.stat().st_size
         st = structure_bytes(p)
         print(f"one {clip.frame_count}-frame clip: file {size:,} bytes, data {enc.size:,}; HDF5 structure {st:,} bytes "
-              f"({100 * st / size:.1f} %), attributes {size - enc.size - st:,}")
+              f"({100 * st / size:.1f} %), catalog and attributes {size - enc.size - st:,}")
         files = sorted((DATA / "hdm05/amc").glob("*.amc")) + sorted((DATA / "bandai_namco").glob("*.bvh"))
         encs = [encode_clip(load_clip(f)) for f in files[:100]]
         p = Path(d) / "many.mch5"
@@ -153,7 +153,7 @@ def access():
         st = structure_bytes(p)
         print(f"archive of {len(encs)} clips: file {size:,} bytes, data {data:,} (clips encoded alone: "
               f"{sum(e.size for e in encs):,}); HDF5 structure {st:,} bytes ({100 * st / size:.2f} %), "
-              f"attributes {size - data - st:,}")
+              f"catalog and attributes {size - data - st:,}")
 
 
 def _keys_only_pair(args):

@@ -1,16 +1,16 @@
-"""The mocodec container (SPEC.md): HDF5 through h5py, every chunk a zstd frame with a CRC-32.
+"""The mocodec container (SPEC.md): HDF5 through h5py, every frame zstd with a CRC-32.
 
     /                       attrs: format = "mocodec", format_version = 1, writer
+    /frames                 uint8 dataset: every clip's zstd frames back to back
+    /catalog                uint8 dataset: one zstd frame (attr crc32): JSON naming the clips,
+                            their rows of the index and the encoder settings, then the index,
+                            uint64 (F, 4): byte offset in /frames, byte length, CRC-32, first frame
     /skeletons/<id>         uint8 dataset: a skeleton two or more clips share (attr crc32)
     /dictionary             uint8 dataset: the zstd dictionary of every clip frame, if any (attr crc32)
-    /clips/<name>           uint8 dataset: the clip's zstd frames back to back
-        attrs: index        uint64 (C + 1, 4): byte offset, byte length, CRC-32, first frame
-               config       JSON: the encoder settings and versions that made the clip
-                            (on / instead when every clip of the file shares them)
 
-Row 0 of ``index`` is the clip's metadata frame (JSON: skeleton, timing, units, tracks, steps,
-constants); rows 1..C are the chunks, each decodable on its own, so a frame range reads only the
-bytes of its chunks.
+A clip's first row is its metadata frame (JSON: skeleton, timing, units, tracks, steps,
+constants); the rest are its chunks, each decodable on its own, so a frame range reads only the
+bytes of its chunks. Any number of clips costs the same few HDF5 objects.
 """
 
 from __future__ import annotations
@@ -264,16 +264,13 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
         # latest object headers and no metadata block aggregation keep a small file small;
         # fixed-length strings stay in the object header (variable-length ones cost a 4 KiB heap)
         with h5py.File(tmp, "w", libver="latest", meta_block_size=0) as f:
-            f.attrs["format"] = _fixed(FORMAT_NAME)
-            f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-            f.attrs["writer"] = _fixed(WRITER)
-            g = f.create_group("clips")
-            # one configuration for the whole file when every clip shares it (an archive made
-            # by one command), else one per clip
+            # the root's attributes are written last, once its links exist: 53 bytes less
+            # unused header space in a one-clip file
+            root = {"format": _fixed(FORMAT_NAME), "format_version": np.int64(FORMAT_VERSION), "writer": _fixed(WRITER)}
+            # one configuration in the catalog when every clip shares it (an archive made by
+            # one command), else one per clip
             configs = {json.dumps(enc.config, sort_keys=True, separators=(",", ":")) for enc in clips}
             shared = len(configs) == 1
-            if shared:
-                f.attrs["config"] = _fixed(configs.pop())
             # a skeleton that two or more clips share is stored once, in /skeletons
             skeleton_of = [json.dumps(enc.meta["skeleton"], sort_keys=True) for enc in clips]
             counts = Counter(skeleton_of)
@@ -297,25 +294,63 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
             if trained is not None:
                 content, stored = trained
                 _write_frame(f, "dictionary", _compress(content))
+            # every clip's frames back to back in /frames, and one catalog frame naming each
+            # clip's rows of the index: two datasets for any number of clips (SPEC 2)
+            entries, rows, parts, offset = [], [], [], 0
             for enc, frames in zip(clips, stored):
                 name = _clip_name(enc.name, taken)
-                data = b"".join(frames)
-                offsets = np.cumsum([0] + [len(b) for b in frames[:-1]])
-                index = np.array(
-                    [[o, len(b), zlib.crc32(b), first] for o, b, first in zip(offsets, frames, enc.first_frames)],
-                    dtype=np.uint64,
-                )
-                ds = g.create_dataset(name, data=np.frombuffer(data, dtype=np.uint8))
-                ds.attrs["index"] = index
+                entry = {"name": name, "rows": [len(rows), len(rows) + len(frames)]}
                 if not shared:
-                    ds.attrs["config"] = _fixed(json.dumps(enc.config, sort_keys=True, separators=(",", ":")))
+                    entry["config"] = enc.config
+                entries.append(entry)
+                for b, first in zip(frames, enc.first_frames):
+                    rows.append((offset, len(b), zlib.crc32(b), first))
+                    offset += len(b)
+                parts.append(b"".join(frames))
                 names[enc.name] = name
+            _byte_dataset(f, "frames", parts)
+            catalog = {"clips": entries} | ({"config": clips[0].config} if shared else {})
+            text = json.dumps(catalog, sort_keys=True, separators=(",", ":")).encode("utf-8")
+            index = np.array(rows, dtype="<u8").reshape(-1, 4)
+            _write_frame(f, "catalog", _compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels)))
+            for key, value in root.items():
+                f.attrs[key] = value
     return names
 
 
+# A dataset this small is kept in its object header (HDF5's compact layout): no block of its
+# own, and none carved from libhdf5's 2 KiB small-data block, whose unused rest would stay in the
+# file. Header messages are limited to 64 KiB, so larger ones are contiguous.
+COMPACT_MAX = 60_000
+
+
+def _layout(nbytes: int):
+    """A dataset creation property list for the compact layout, or None (h5py's default)."""
+    import h5py
+
+    if not 0 < nbytes <= COMPACT_MAX:
+        return None
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_layout(h5py.h5d.COMPACT)
+    return dcpl
+
+
+def _byte_dataset(group, name: str, parts: list[bytes]):
+    """A new 1-D uint8 dataset holding ``parts`` back to back, written part by part (no copy of
+    the whole). The layout does not change what a decoder reads."""
+    size = sum(len(b) for b in parts)
+    ds = group.create_dataset(name, shape=(size,), dtype=np.uint8, dcpl=_layout(size))
+    offset = 0
+    for b in parts:
+        if b:
+            ds[offset : offset + len(b)] = np.frombuffer(b, dtype=np.uint8)
+        offset += len(b)
+    return ds
+
+
 def _write_frame(group, name: str, frame: bytes) -> None:
-    """A dataset holding one zstd frame, with its CRC-32 (shared skeletons, the dictionary)."""
-    ds = group.create_dataset(name, data=np.frombuffer(frame, dtype=np.uint8))
+    """A dataset holding one zstd frame, with its CRC-32 (the catalog, shared skeletons, the dictionary)."""
+    ds = _byte_dataset(group, name, [frame])
     ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
 
 
@@ -575,9 +610,11 @@ class Archive:
                 raise UnsupportedVersionError(
                     f"{p}: format version {int(version)}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
                 )
-            if "clips" not in self._file:
-                raise FormatError(f"{p}: missing the /clips group")
-            self.names = sorted(self._file["clips"].keys())
+            for key in ("catalog", "frames"):
+                if key not in self._file:
+                    raise FormatError(f"{p}: missing the /{key} dataset (an incomplete or damaged file)")
+            self._entries, self._index, self._config = self._catalog()
+            self.names = list(self._entries)
             self._dctx = self._dictionary()
         except BaseException:
             self._file.close()
@@ -597,20 +634,45 @@ class Archive:
     def close(self):
         self._file.close()
 
+    def _catalog(self):
+        """({clip name: its entry} in stored order, the index (F, 4), the shared config or
+        None), checked (SPEC 2)."""
+        where = f"{self.path}: the catalog"
+        data = _read_frame(self._file["catalog"], where)
+        n = int.from_bytes(data[:4], "little")
+        try:
+            catalog = json.loads(data[4 : 4 + n].decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise FormatError(f"{where} is malformed: its JSON does not parse ({e})") from None
+        if len(data) < 4 + n or (len(data) - 4 - n) % 32:
+            raise FormatError(f"{where} is malformed: its index is not whole rows of 4 u64")
+        index = np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
+        clips = catalog.get("clips") if isinstance(catalog, dict) else None
+        entries: dict = {}
+        for e in clips if isinstance(clips, list) and clips else [None]:
+            ok = isinstance(e, dict) and isinstance(e.get("name"), str) and e["name"] not in entries
+            rows = e.get("rows") if ok else None
+            if not (isinstance(rows, list) and len(rows) == 2 and all(type(r) is int for r in rows)
+                    and 0 <= rows[0] and rows[0] + 2 <= rows[1] <= index.shape[0]):
+                raise FormatError(f"{where} is malformed: each clip needs a unique name and rows [a, b] "
+                                  f"with 0 <= a, a + 2 <= b <= {index.shape[0]} (entry {e!r:.200})")
+            entries[e["name"]] = e
+        if self._file["frames"].ndim != 1:
+            raise FormatError(f"{self.path}: /frames is not a 1-D dataset")
+        return entries, index, catalog.get("config")
+
     def _dataset(self, name: str):
+        """(/frames, the clip's index rows, /frames' length), checked once."""
         hit = self._datasets.get(name)
         if hit is not None:
             return hit
-        if name not in self.names:
+        if name not in self._entries:
             raise InvalidParameterError(f"{self.path}: no clip named {name!r}; it holds {', '.join(self.names[:10])}")
-        ds = self._file["clips"][name]
-        if "index" not in ds.attrs:
-            raise FormatError(f"{self.path}: clip {name!r} has no index")
-        index = np.asarray(ds.attrs["index"], dtype=np.uint64)
-        if index.ndim != 2 or index.shape[1] != 4 or index.shape[0] < 2:
-            raise FormatError(f"{self.path}: clip {name!r} has a malformed index")
-        if int(index[-1, 0] + index[-1, 1]) > ds.shape[0]:
-            raise CorruptDataError(f"{self.path}: clip {name!r} is truncated (its index points past its data)")
+        a, b = self._entries[name]["rows"]
+        ds = self._file["frames"]
+        index = self._index[a:b]
+        if int((index[:, 0] + index[:, 1]).max()) > ds.shape[0]:
+            raise CorruptDataError(f"{self.path}: clip {name!r} is truncated (its index points past /frames)")
         self._datasets[name] = (ds, index, ds.shape[0])
         return self._datasets[name]
 
@@ -685,16 +747,15 @@ class Archive:
         return skeleton
 
     def info(self, name: str) -> dict:
-        ds, index, _ = self._dataset(name)
+        _, index, _ = self._dataset(name)
         dec = self.decoder(name)
         meta = dict(dec.meta)
         meta.pop("skeleton")
         for k in ("constant_rotations", "constant_translations", "rotation_steps", "translation_steps"):
             meta.pop(k)
-        meta["bytes"] = int(ds.shape[0])
+        meta["bytes"] = int(index[:, 1].sum())
         meta["chunk_count"] = int(index.shape[0] - 1)
-        holder = ds.attrs if "config" in ds.attrs else self._file.attrs
-        meta["config"] = json.loads(_text(holder["config"])) if "config" in holder else None
+        meta["config"] = self._entries[name].get("config", self._config)
         meta["joint_count"] = dec.skeleton.joint_count
         return meta
 

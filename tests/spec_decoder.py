@@ -80,8 +80,20 @@ def _hamilton(a, b):
                      aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
 
 
-def _frame(ds, row, dctx):
-    off, length, crc, _ = (int(v) for v in ds.attrs["index"][row])
+def _catalog(f):
+    """SPEC 2: the catalog's JSON and its index (F, 4)."""
+    raw = f["catalog"][()].tobytes()
+    if zlib.crc32(raw) != int(f["catalog"].attrs["crc32"]):
+        raise SpecError("catalog crc")
+    data = zstandard.ZstdDecompressor().decompress(raw)
+    n = struct.unpack_from("<I", data, 0)[0]
+    if (len(data) - 4 - n) % 32:
+        raise SpecError("catalog index")
+    return json.loads(data[4 : 4 + n]), np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
+
+
+def _frame(ds, rows, row, dctx):
+    off, length, crc, _ = (int(v) for v in rows[row])
     if off + length > ds.shape[0]:
         raise SpecError("truncated")
     raw = ds[off : off + length].tobytes()
@@ -136,8 +148,12 @@ def decode_file(path) -> dict:
         if int(f.attrs["format_version"]) != 1:
             raise SpecError("version")
         dctx = _decompressor(f)
-        for name, ds in f["clips"].items():
-            meta = _metadata(_frame(ds, 0, dctx))
+        catalog, index = _catalog(f)
+        ds = f["frames"]
+        for entry in catalog["clips"]:
+            name = entry["name"]
+            rows = index[entry["rows"][0] : entry["rows"][1]]
+            meta = _metadata(_frame(ds, rows, 0, dctx))
             if "skeleton_ref" in meta:  # SPEC 4.1
                 sds = f["skeletons"][meta["skeleton_ref"]]
                 raw = sds[()].tobytes()
@@ -159,7 +175,7 @@ def decode_file(path) -> dict:
             tr[:, uncoded_t] = meta["constant_translations"]
             starts = meta["chunk_starts"] + [T]
             for c in range(len(starts) - 1):
-                buf = _frame(ds, c + 1, dctx)
+                buf = _frame(ds, rows, c + 1, dctx)
                 L, K, N, C, A = struct.unpack_from("<5I", buf, 0)
                 pos = 20
                 gaps, pos = _planes(buf, pos, K - 1, 1)

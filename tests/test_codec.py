@@ -216,6 +216,45 @@ def test_container_overhead_is_small(data_dir, tmp_path):
     assert (size - enc.size) / size <= 0.10
 
 
+def test_an_archive_has_the_same_hdf5_objects_for_any_number_of_clips(data_dir, tmp_path):
+    import h5py
+
+    files = sorted((data_dir / "hdm05/amc").glob("*.amc"))[:6]
+    encoded = [encode_clip(load_clip(f).frames(0, 40)) for f in files]
+
+    def objects(path):
+        with h5py.File(path, "r") as f:
+            seen = []
+            f.visit(seen.append)
+            return sorted(seen)
+
+    write_archive(tmp_path / "two.mch5", encoded[:2], dictionary=False)
+    write_archive(tmp_path / "six.mch5", encoded, dictionary=False)
+    assert objects(tmp_path / "two.mch5") == objects(tmp_path / "six.mch5") == ["catalog", "frames", "skeletons", "skeletons/0"]
+    with Archive(tmp_path / "six.mch5") as a:
+        assert a.names == [e.name for e in encoded]  # the catalog keeps the order they were given
+
+
+def test_the_hdf5_layout_of_frames_does_not_change_what_decodes(data_dir, tmp_path, monkeypatch):
+    import h5py
+
+    from mocodec.formats import container
+
+    enc = encode_clip(load_clip(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc"))
+    write_archive(tmp_path / "compact.mch5", [enc])
+    monkeypatch.setattr(container, "COMPACT_MAX", 0)
+    write_archive(tmp_path / "contiguous.mch5", [enc])
+    layouts, decoded = [], []
+    for name in ("compact", "contiguous"):
+        with h5py.File(tmp_path / f"{name}.mch5", "r") as f:
+            layouts.append(f["frames"].id.get_create_plist().get_layout())
+        with Archive(tmp_path / f"{name}.mch5") as a:
+            decoded.append(a.decode(a.names[0]))
+    assert layouts == [h5py.h5d.COMPACT, h5py.h5d.CONTIGUOUS]
+    np.testing.assert_array_equal(decoded[0].rotations, decoded[1].rotations)
+    np.testing.assert_array_equal(decoded[0].translations, decoded[1].translations)
+
+
 def test_a_bound_too_fine_to_store_is_a_clear_error(data_dir):
     clip = load_clip(data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc")
     with pytest.raises(InvalidParameterError, match="too fine for this clip.*use a bound at least"):
@@ -253,14 +292,14 @@ def test_an_archive_stores_a_shared_skeleton_once(data_dir, tmp_path):
     alone = [Archive(tmp_path / f"alone{i}.mch5") for i in range(3)]
     with Archive(tmp_path / "shared.mch5") as a:
         assert list(a._file["skeletons"]) == ["0"]  # the HDM05 skeleton; Bandai's is stored with its clip
-        stored = [a._file["clips"][n].size for n in a.names]
+        stored = [a.info(n)["bytes"] for n in a.names]
         for name, solo in zip(a.names, alone):
             want, got = solo.decode(solo.names[0]), a.decode(name)
             assert got.skeleton.names == want.skeleton.names
             np.testing.assert_array_equal(got.skeleton.offsets, want.skeleton.offsets)
             np.testing.assert_array_equal(got.rotations, want.rotations)
             np.testing.assert_array_equal(got.translations, want.translations)
-    sizes = [solo._file["clips"][solo.names[0]].size for solo in alone]
+    sizes = [solo.info(solo.names[0])["bytes"] for solo in alone]
     assert stored[0] < sizes[0] and stored[1] < sizes[1] and stored[2] == sizes[2]
     for solo in alone:
         solo.close()

@@ -84,38 +84,61 @@ def main():
     bad("not_hdf5.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(b"HIERARCHY\nROOT x\n"))
     bad("bad_format_name.mch5", "FormatError", "format attribute", copy_then(lambda f: f.attrs.modify("format", np.bytes_(b"mocodex"))))
     bad("future_version.mch5", "UnsupportedVersionError", "format version 2", copy_then(lambda f: f.attrs.modify("format_version", np.int64(2))))
-    bad("missing_clips_group.mch5", "FormatError", "missing the /clips group", copy_then(lambda f: f.__delitem__("clips")))
+    bad("missing_catalog.mch5", "FormatError", "missing the /catalog dataset", copy_then(lambda f: f.__delitem__("catalog")))
+    bad("missing_frames.mch5", "FormatError", "missing the /frames dataset", copy_then(lambda f: f.__delitem__("frames")))
 
-    def drop_index(f):
-        del f["clips"][list(f["clips"])[0]].attrs["index"]
+    def read_catalog(f):
+        data = zstandard.ZstdDecompressor().decompress(f["catalog"][()].tobytes())
+        n = int.from_bytes(data[:4], "little")
+        return json.loads(data[4 : 4 + n]), np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4).copy()
 
-    bad("missing_index.mch5", "FormatError", "has no index", copy_then(drop_index))
+    def put(f, name, content: bytes):
+        """Replace dataset ``name`` by ``content``."""
+        del f[name]
+        return f.create_dataset(name, data=np.frombuffer(content, dtype=np.uint8))
+
+    def put_catalog(f, catalog, index):
+        """A new catalog frame, with a matching CRC-32."""
+        text = json.dumps(catalog).encode()
+        frame = zstandard.ZstdCompressor().compress(len(text).to_bytes(4, "little") + text + index.astype("<u8").tobytes())
+        put(f, "catalog", frame).attrs["crc32"] = np.uint64(zlib.crc32(frame))
+
+    def no_rows(f):
+        catalog, index = read_catalog(f)
+        del catalog["clips"][0]["rows"]
+        put_catalog(f, catalog, index)
+
+    bad("bad_catalog.mch5", "FormatError", "the catalog is malformed", copy_then(no_rows))
+
+    def flip_catalog(f):
+        ds = f["catalog"]
+        ds[9] = ds[9] ^ 0x44
+
+    bad("corrupted_catalog.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_catalog))
 
     def flip(f):
-        ds = f["clips"][list(f["clips"])[0]]
-        idx = ds.attrs["index"]
-        pos = int(idx[1, 0] + idx[1, 1] // 2)
+        _, index = read_catalog(f)
+        pos = int(index[1, 0] + index[1, 1] // 2)
+        ds = f["frames"]
         ds[pos] = ds[pos] ^ 0x5A
 
     bad("corrupted_chunk.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip))
 
+    def cut_frames(f):
+        _, index = read_catalog(f)
+        put(f, "frames", f["frames"][: int(index[-1, 0] + index[-1, 1]) - 10].tobytes())
+
+    bad("frames_cut_short.mch5", "CorruptDataError", "is truncated", copy_then(cut_frames))
+
     def bad_meta(f):
-        name = list(f["clips"])[0]
-        ds = f["clips"][name]
-        idx = np.array(ds.attrs["index"])
+        catalog, index = read_catalog(f)
         junk = zstandard.ZstdCompressor().compress(b"\x05\x00\x00\x00{oops")
-        body = ds[int(idx[0, 1]):].tobytes()
-        new = np.frombuffer(junk + body, dtype=np.uint8)
-        attrs = dict(ds.attrs)
-        del f["clips"][name]
-        nd = f["clips"].create_dataset(name, data=new)
-        shift = len(junk) - int(idx[0, 1])
-        idx[0, 1] = len(junk)
-        idx[0, 2] = zlib.crc32(junk)
-        idx[1:, 0] = (idx[1:, 0].astype(np.int64) + shift).astype(np.uint64)
-        nd.attrs["index"] = idx
-        if "config" in attrs:
-            nd.attrs["config"] = attrs["config"]
+        frames = f["frames"][()].tobytes()
+        shift = len(junk) - int(index[0, 1])
+        put(f, "frames", junk + frames[int(index[0, 1]) :])
+        index[0, 1:3] = len(junk), zlib.crc32(junk)
+        index[1:, 0] = (index[1:, 0].astype(np.int64) + shift).astype(np.uint64)
+        put_catalog(f, catalog, index)
 
     bad("bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_meta))
 
