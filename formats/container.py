@@ -2,9 +2,10 @@
 
     /                       attrs: format = "mocodec", format_version = 1, writer
     /frames                 uint8 dataset: every clip's zstd frames back to back
-    /catalog                uint8 dataset: one zstd frame (attr crc32): JSON naming the clips,
-                            their rows of the index and the encoder settings, then the index,
-                            uint64 (F, 4): byte offset in /frames, byte length, CRC-32, first frame
+        attrs: catalog      uint8: one zstd frame: JSON naming the clips, their rows of the
+                            index and the encoder settings, then the index, uint64 (F, 4):
+                            byte offset in /frames, byte length, CRC-32, first frame
+               catalog_crc32
     /skeletons/<id>         uint8 dataset: a skeleton two or more clips share (attr crc32)
     /dictionary             uint8 dataset: the zstd dictionary of every clip frame, if any (attr crc32)
 
@@ -295,7 +296,8 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                 content, stored = trained
                 _write_frame(f, "dictionary", _compress(content))
             # every clip's frames back to back in /frames, and one catalog frame naming each
-            # clip's rows of the index: two datasets for any number of clips (SPEC 2)
+            # clip's rows of the index: one dataset for any number of clips (SPEC 2). The
+            # catalog is an attribute of /frames, in the header space HDF5 reserves anyway.
             entries, rows, parts, offset = [], [], [], 0
             for enc, frames in zip(clips, stored):
                 name = _clip_name(enc.name, taken)
@@ -308,11 +310,13 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     offset += len(b)
                 parts.append(b"".join(frames))
                 names[enc.name] = name
-            _byte_dataset(f, "frames", parts)
             catalog = {"clips": entries} | ({"config": clips[0].config} if shared else {})
             text = json.dumps(catalog, sort_keys=True, separators=(",", ":")).encode("utf-8")
             index = np.array(rows, dtype="<u8").reshape(-1, 4)
-            _write_frame(f, "catalog", _compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels)))
+            frame = _compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels))
+            ds = _byte_dataset(f, "frames", parts)
+            ds.attrs["catalog"] = np.frombuffer(frame, dtype=np.uint8)
+            ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
             for key, value in root.items():
                 f.attrs[key] = value
     return names
@@ -349,7 +353,7 @@ def _byte_dataset(group, name: str, parts: list[bytes]):
 
 
 def _write_frame(group, name: str, frame: bytes) -> None:
-    """A dataset holding one zstd frame, with its CRC-32 (the catalog, shared skeletons, the dictionary)."""
+    """A dataset holding one zstd frame, with its CRC-32 (shared skeletons, the dictionary)."""
     ds = _byte_dataset(group, name, [frame])
     ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
 
@@ -610,9 +614,11 @@ class Archive:
                 raise UnsupportedVersionError(
                     f"{p}: format version {int(version)}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
                 )
-            for key in ("catalog", "frames"):
-                if key not in self._file:
-                    raise FormatError(f"{p}: missing the /{key} dataset (an incomplete or damaged file)")
+            if "frames" not in self._file:
+                raise FormatError(f"{p}: missing the /frames dataset (an incomplete or damaged file)")
+            for key in ("catalog", "catalog_crc32"):
+                if key not in self._file["frames"].attrs:
+                    raise FormatError(f"{p}: /frames has no {key} attribute (an incomplete or damaged file)")
             self._entries, self._index, self._config = self._catalog()
             self.names = list(self._entries)
             self._dctx = self._dictionary()
@@ -638,7 +644,9 @@ class Archive:
         """({clip name: its entry} in stored order, the index (F, 4), the shared config or
         None), checked (SPEC 2)."""
         where = f"{self.path}: the catalog"
-        data = _read_frame(self._file["catalog"], where)
+        attrs = self._file["frames"].attrs
+        raw = np.asarray(attrs["catalog"], dtype=np.uint8).tobytes()
+        data = _decompress(_verified(raw, int(attrs["catalog_crc32"]), where), where)
         n = int.from_bytes(data[:4], "little")
         try:
             catalog = json.loads(data[4 : 4 + n].decode("utf-8"))
@@ -759,18 +767,19 @@ class Archive:
         meta["joint_count"] = dec.skeleton.joint_count
         return meta
 
-    def _rows(self, name: str, c: int, rows: list[int]):
-        """Frames ``rows`` of chunk c (copies). The first touch of a chunk decodes only those
-        rows; a chunk touched again is decoded whole and kept, so nearby poses are cheap."""
+    def _rows(self, name: str, c: int, k: int, n: int):
+        """Frames ``k .. k + n - 1`` of chunk c (views of a kept chunk: read, do not write). The
+        first touch of a chunk decodes only those rows; a chunk touched again is decoded whole
+        and kept, so nearby poses are cheap."""
         key = (name, c)
         if key in self._cache or key in self._touched:
             r, t = self._chunk(name, c)
-            return r[rows], t[rows]
+            return r[k : k + n], t[k : k + n]
         self._touched[key] = None
         if len(self._touched) > 4 * CHUNK_CACHE:
             self._touched.popitem(last=False)
         dec = self.decoder(name)
-        return dec.rows(self._frame(name, c + 1), c, rows, f"{self.path}: clip {name!r}")
+        return dec.rows(self._frame(name, c + 1), c, list(range(k, k + n)), f"{self.path}: clip {name!r}")
 
     def _chunk(self, name: str, c: int):
         key = (name, c)
@@ -826,16 +835,15 @@ class Archive:
         c = bisect.bisect_right(dec.starts_list, i) - 1
         k = i - dec.starts_list[c]
         if w <= 0.0 or i + 1 >= dec.frames:
-            r, t = self._rows(name, c, [k])
-            return r[0], t[0]
+            r, t = self._rows(name, c, k, 1)
+            return r[0].copy(), t[0].copy()
         end = dec.starts_list[c + 1] if c + 1 < len(dec.starts_list) else dec.frames
         if i + 1 < end:
-            r, t = self._rows(name, c, [k, k + 1])
-            (r0, r1), (t0, t1) = r, t
+            (r0, r1), (t0, t1) = self._rows(name, c, k, 2)
         else:
-            (r0,), (t0,) = self._rows(name, c, [k])
-            (r1,), (t1,) = self._rows(name, c + 1, [0])
-        r1 = r1 * np.copysign(1.0, (r0 * r1).sum(axis=1))[:, None]  # the nearer of r1, -r1
+            (r0,), (t0,) = self._rows(name, c, k, 1)
+            (r1,), (t1,) = self._rows(name, c + 1, 0, 1)
+        r1 = r1 * np.copysign(1.0, np.einsum("ij,ij->i", r0, r1))[:, None]  # the nearer of r1, -r1
         q = r0 + w * (r1 - r0)
-        q /= np.sqrt((q * q).sum(axis=1))[:, None]
+        q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
         return q, t0 + w * (t1 - t0)

@@ -82,8 +82,8 @@ def _hamilton(a, b):
 
 def _catalog(f):
     """SPEC 2: the catalog's JSON and its index (F, 4)."""
-    raw = f["catalog"][()].tobytes()
-    if zlib.crc32(raw) != int(f["catalog"].attrs["crc32"]):
+    raw = np.asarray(f["frames"].attrs["catalog"], dtype=np.uint8).tobytes()
+    if zlib.crc32(raw) != int(f["frames"].attrs["catalog_crc32"]):
         raise SpecError("catalog crc")
     data = zstandard.ZstdDecompressor().decompress(raw)
     n = struct.unpack_from("<I", data, 0)[0]

@@ -133,6 +133,9 @@ def test_a_first_pose_decodes_only_its_frames_and_matches_the_whole_chunk(data_d
             r2, t2 = a.pose(name, x)
             np.testing.assert_allclose(np.abs(np.einsum("jk,jk->j", r, r2)), 1.0, atol=1e-12)
             np.testing.assert_allclose(t, t2, atol=1e-9)
+            r2[:] = 0.0  # a pose is the caller's own array: writing it leaves the kept chunk alone
+            t2[:] = 0.0
+            np.testing.assert_allclose(a.pose(name, x)[1], t, atol=1e-9)
         i = 100  # a whole frame: the decoded frame itself
         r, t = Archive(path).pose(name, i / clip.fps)
         np.testing.assert_allclose(np.abs(np.einsum("jk,jk->j", r, back.rotations[i])), 1.0, atol=1e-12)
@@ -230,7 +233,7 @@ def test_an_archive_has_the_same_hdf5_objects_for_any_number_of_clips(data_dir, 
 
     write_archive(tmp_path / "two.mch5", encoded[:2], dictionary=False)
     write_archive(tmp_path / "six.mch5", encoded, dictionary=False)
-    assert objects(tmp_path / "two.mch5") == objects(tmp_path / "six.mch5") == ["catalog", "frames", "skeletons", "skeletons/0"]
+    assert objects(tmp_path / "two.mch5") == objects(tmp_path / "six.mch5") == ["frames", "skeletons", "skeletons/0"]
     with Archive(tmp_path / "six.mch5") as a:
         assert a.names == [e.name for e in encoded]  # the catalog keeps the order they were given
 

@@ -84,24 +84,29 @@ def main():
     bad("not_hdf5.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(b"HIERARCHY\nROOT x\n"))
     bad("bad_format_name.mch5", "FormatError", "format attribute", copy_then(lambda f: f.attrs.modify("format", np.bytes_(b"mocodex"))))
     bad("future_version.mch5", "UnsupportedVersionError", "format version 2", copy_then(lambda f: f.attrs.modify("format_version", np.int64(2))))
-    bad("missing_catalog.mch5", "FormatError", "missing the /catalog dataset", copy_then(lambda f: f.__delitem__("catalog")))
+    bad("missing_catalog.mch5", "FormatError", "has no catalog attribute", copy_then(lambda f: f["frames"].attrs.__delitem__("catalog")))
     bad("missing_frames.mch5", "FormatError", "missing the /frames dataset", copy_then(lambda f: f.__delitem__("frames")))
 
     def read_catalog(f):
-        data = zstandard.ZstdDecompressor().decompress(f["catalog"][()].tobytes())
+        data = zstandard.ZstdDecompressor().decompress(f["frames"].attrs["catalog"].tobytes())
         n = int.from_bytes(data[:4], "little")
         return json.loads(data[4 : 4 + n]), np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4).copy()
 
     def put(f, name, content: bytes):
-        """Replace dataset ``name`` by ``content``."""
+        """Replace dataset ``name`` by ``content``, keeping its attributes."""
+        attrs = dict(f[name].attrs)
         del f[name]
-        return f.create_dataset(name, data=np.frombuffer(content, dtype=np.uint8))
+        ds = f.create_dataset(name, data=np.frombuffer(content, dtype=np.uint8))
+        for k, v in attrs.items():
+            ds.attrs[k] = v
+        return ds
 
     def put_catalog(f, catalog, index):
         """A new catalog frame, with a matching CRC-32."""
         text = json.dumps(catalog).encode()
         frame = zstandard.ZstdCompressor().compress(len(text).to_bytes(4, "little") + text + index.astype("<u8").tobytes())
-        put(f, "catalog", frame).attrs["crc32"] = np.uint64(zlib.crc32(frame))
+        f["frames"].attrs["catalog"] = np.frombuffer(frame, dtype=np.uint8)
+        f["frames"].attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
 
     def no_rows(f):
         catalog, index = read_catalog(f)
@@ -111,8 +116,9 @@ def main():
     bad("bad_catalog.mch5", "FormatError", "the catalog is malformed", copy_then(no_rows))
 
     def flip_catalog(f):
-        ds = f["catalog"]
-        ds[9] = ds[9] ^ 0x44
+        raw = f["frames"].attrs["catalog"].copy()
+        raw[9] ^= 0x44
+        f["frames"].attrs["catalog"] = raw
 
     bad("corrupted_catalog.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_catalog))
 
