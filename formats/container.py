@@ -23,6 +23,7 @@ import re
 import threading
 import zlib
 from collections import Counter, OrderedDict
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -564,6 +565,17 @@ def _exact_in_float(d: np.ndarray, length: int) -> bool:
     return top * (1 + length * (length + 1) // 2) < 2**53
 
 
+@contextmanager
+def _hdf5_errors(path: str):
+    """libhdf5 reports a damaged object (a header checksum, an address past the end) through
+    h5py as KeyError, OSError or RuntimeError; they become CorruptDataError naming the file."""
+    try:
+        yield
+    except (KeyError, OSError, RuntimeError) as e:
+        raise CorruptDataError(f"{path}: the file is damaged: HDF5 cannot read part of it ({e}); "
+                               f"that part is not decoded") from None
+
+
 def _verified(frame: bytes, crc: int, what: str) -> bytes:
     if zlib.crc32(frame) != crc:
         raise CorruptDataError(f"{what}: checksum mismatch; the file is damaged (this part is not decoded)")
@@ -603,25 +615,8 @@ class Archive:
         except OSError as e:
             raise FormatError(f"{p}: not a mocodec file (not HDF5, or truncated: {e})") from None
         try:
-            attrs = self._file.attrs
-            name = _text(attrs["format"]) if "format" in attrs else None
-            if name != FORMAT_NAME:
-                raise FormatError(f"{p}: not a mocodec file (format attribute is {name!r})")
-            version = attrs.get("format_version")
-            if version is None or not np.issubdtype(np.asarray(version).dtype, np.integer):
-                raise FormatError(f"{p}: no valid format_version")
-            if int(version) > FORMAT_VERSION or int(version) < 1:
-                raise UnsupportedVersionError(
-                    f"{p}: format version {int(version)}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
-                )
-            if "frames" not in self._file:
-                raise FormatError(f"{p}: missing the /frames dataset (an incomplete or damaged file)")
-            for key in ("catalog", "catalog_crc32"):
-                if key not in self._file["frames"].attrs:
-                    raise FormatError(f"{p}: /frames has no {key} attribute (an incomplete or damaged file)")
-            self._entries, self._index, self._config = self._catalog()
-            self.names = list(self._entries)
-            self._dctx = self._dictionary()
+            with _hdf5_errors(self.path):
+                self._open()
         except BaseException:
             self._file.close()
             raise
@@ -630,6 +625,28 @@ class Archive:
         self._skeletons: dict = {}
         self._cache: OrderedDict = OrderedDict()
         self._touched: OrderedDict = OrderedDict()  # chunks a pose has read once, not yet kept
+
+    def _open(self):
+        """Check the format name and version, read the catalog and the dictionary."""
+        attrs = self._file.attrs
+        name = _text(attrs["format"]) if "format" in attrs else None
+        if name != FORMAT_NAME:
+            raise FormatError(f"{self.path}: not a mocodec file (format attribute is {name!r})")
+        version = attrs.get("format_version")
+        if version is None or not np.issubdtype(np.asarray(version).dtype, np.integer):
+            raise FormatError(f"{self.path}: no valid format_version")
+        if int(version) > FORMAT_VERSION or int(version) < 1:
+            raise UnsupportedVersionError(
+                f"{self.path}: format version {int(version)}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
+            )
+        if "frames" not in self._file:
+            raise FormatError(f"{self.path}: missing the /frames dataset (an incomplete or damaged file)")
+        for key in ("catalog", "catalog_crc32"):
+            if key not in self._file["frames"].attrs:
+                raise FormatError(f"{self.path}: /frames has no {key} attribute (an incomplete or damaged file)")
+        self._entries, self._index, self._config = self._catalog()
+        self.names = list(self._entries)
+        self._dctx = self._dictionary()
 
     def __enter__(self):
         return self
@@ -645,15 +662,17 @@ class Archive:
         None), checked (SPEC 2)."""
         where = f"{self.path}: the catalog"
         attrs = self._file["frames"].attrs
-        raw = np.asarray(attrs["catalog"], dtype=np.uint8).tobytes()
-        data = _decompress(_verified(raw, int(attrs["catalog_crc32"]), where), where)
+        raw, crc = np.asarray(attrs["catalog"]), np.asarray(attrs["catalog_crc32"])
+        if raw.dtype != np.uint8 or raw.ndim != 1 or not np.issubdtype(crc.dtype, np.integer) or crc.ndim:
+            raise FormatError(f"{where} is malformed: catalog must be 1-D uint8 and catalog_crc32 an integer")
+        data = _decompress(_verified(raw.tobytes(), int(crc), where), where)
         n = int.from_bytes(data[:4], "little")
+        if len(data) < 4 + n or (len(data) - 4 - n) % 32:
+            raise FormatError(f"{where} is malformed: its index is not whole rows of 4 u64")
         try:
             catalog = json.loads(data[4 : 4 + n].decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as e:
             raise FormatError(f"{where} is malformed: its JSON does not parse ({e})") from None
-        if len(data) < 4 + n or (len(data) - 4 - n) % 32:
-            raise FormatError(f"{where} is malformed: its index is not whole rows of 4 u64")
         index = np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
         clips = catalog.get("clips") if isinstance(catalog, dict) else None
         entries: dict = {}
@@ -677,11 +696,13 @@ class Archive:
         if name not in self._entries:
             raise InvalidParameterError(f"{self.path}: no clip named {name!r}; it holds {', '.join(self.names[:10])}")
         a, b = self._entries[name]["rows"]
-        ds = self._file["frames"]
+        with _hdf5_errors(self.path):
+            ds = self._file["frames"]
+            size = ds.shape[0]
         index = self._index[a:b]
-        if int((index[:, 0] + index[:, 1]).max()) > ds.shape[0]:
+        if int((index[:, 0] + index[:, 1]).max()) > size:
             raise CorruptDataError(f"{self.path}: clip {name!r} is truncated (its index points past /frames)")
-        self._datasets[name] = (ds, index, ds.shape[0])
+        self._datasets[name] = (ds, index, size)
         return self._datasets[name]
 
     def _frame(self, name: str, row: int, block: tuple[int, bytes] | None = None) -> bytes:
@@ -693,7 +714,8 @@ class Archive:
         if off + length > size:
             raise CorruptDataError(f"{what}: the frame lies past the end of the data (truncated file?)")
         if block is None:
-            raw = ds[off : off + length].tobytes()
+            with _hdf5_errors(self.path):
+                raw = ds[off : off + length].tobytes()
         else:
             raw = block[1][off - block[0] : off - block[0] + length]
         return _decompress(_verified(raw, crc, what), what, self._dctx)
@@ -704,7 +726,8 @@ class Archive:
         rows = index[first + 1 : last + 2]
         lo = int(rows[:, 0].min())
         hi = min(size, int((rows[:, 0] + rows[:, 1]).max()))
-        return lo, ds[lo:hi].tobytes()
+        with _hdf5_errors(self.path):
+            return lo, ds[lo:hi].tobytes()
 
     def decoder(self, name: str) -> _ClipDecoder:
         dec = self._decoders.get(name)
@@ -723,8 +746,9 @@ class Archive:
     def shared_bytes(self) -> dict:
         """Stored bytes the clips share: ``{"skeletons": ..., "dictionary": ...}``."""
         f = self._file
-        return {"skeletons": sum(int(ds.size) for ds in f.get("skeletons", {}).values()),
-                "dictionary": int(f["dictionary"].size) if "dictionary" in f else 0}
+        with _hdf5_errors(self.path):
+            return {"skeletons": sum(int(ds.size) for ds in f.get("skeletons", {}).values()),
+                    "dictionary": int(f["dictionary"].size) if "dictionary" in f else 0}
 
     def _dictionary(self):
         """A decompressor with the file's zstd dictionary (SPEC 3.1), or None (the default one)."""
@@ -743,11 +767,12 @@ class Archive:
         hit = self._skeletons.get(str(ref))
         if hit is not None:
             return hit
-        group = self._file.get("skeletons")
-        if group is None or str(ref) not in group:
-            raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
-        where = f"{self.path}: skeleton {ref!r}"
-        data = _read_frame(group[str(ref)], where)
+        with _hdf5_errors(self.path):
+            group = self._file.get("skeletons")
+            if group is None or str(ref) not in group:
+                raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
+            where = f"{self.path}: skeleton {ref!r}"
+            data = _read_frame(group[str(ref)], where)
         skeleton = unpack_meta(data, where).get("skeleton")
         if not isinstance(skeleton, dict):
             raise FormatError(f"{where}: no skeleton in it")

@@ -84,3 +84,27 @@ def test_format_version_is_what_the_spec_says():
     text = (Path(__file__).parents[1] / "SPEC.md").read_text()
     assert f"**Format version {FORMAT_VERSION}.**" in text
     assert f"| {FORMAT_VERSION} |" in text
+
+
+@pytest.mark.parametrize("name", ["run30_default.mch5", "archive_dictionary.mch5"])
+def test_a_flipped_byte_is_reported_never_decoded_into_other_motion(name, tmp_path):
+    src = VECTORS / "valid" / name
+    data, exp = src.read_bytes(), expected(src)
+    outcomes = {"rejected": 0, "same motion": 0}
+    for pos in range(0, len(data), 5):
+        bad = bytearray(data)
+        bad[pos] ^= 0x10
+        path = tmp_path / "flipped.mch5"
+        path.write_bytes(bytes(bad))
+        try:
+            with Archive(path) as a:
+                decoded = {n: a.decode(n) for n in a.names}
+        except errors.FormatError:  # CorruptDataError among them: a clear error, nothing decoded
+            outcomes["rejected"] += 1
+            continue
+        assert sorted(decoded) == sorted({k.split("/")[0] for k in exp.files})
+        for n, clip in decoded.items():
+            np.testing.assert_array_equal(clip.rotations, exp[f"{n}/rotations"])
+            np.testing.assert_array_equal(clip.translations, exp[f"{n}/translations"])
+        outcomes["same motion"] += 1
+    assert outcomes["rejected"] > 0.9 * len(data) / 5
