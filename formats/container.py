@@ -666,6 +666,7 @@ class Archive:
         if raw.dtype != np.uint8 or raw.ndim != 1 or not np.issubdtype(crc.dtype, np.integer) or crc.ndim:
             raise FormatError(f"{where} is malformed: catalog must be 1-D uint8 and catalog_crc32 an integer")
         data = _decompress(_verified(raw.tobytes(), int(crc), where), where)
+        self.catalog_bytes = int(raw.size)  # stored, compressed
         n = int.from_bytes(data[:4], "little")
         if len(data) < 4 + n or (len(data) - 4 - n) % 32:
             raise FormatError(f"{where} is malformed: its index is not whole rows of 4 u64")

@@ -335,6 +335,7 @@ def test_cli_encode_decode_info(data_dir, tmp_path, capsys):
     assert main(["info", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert len(info["clips"]) == 2 and info["clips"][0]["config"]["settings"]["max_error_mm"] == 0.5
+    assert 0 < info["catalog_bytes"] and info["payload_bytes"] + info["catalog_bytes"] < info["file_bytes"]
     bvh = tmp_path / "part.bvh"
     assert main(["decode", str(out), str(bvh), "--clip", "dataset-1_bow_angry_001", "--frames", "5:25"]) == 0
     capsys.readouterr()

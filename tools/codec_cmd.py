@@ -186,21 +186,25 @@ def container_info(path) -> dict:
     with Archive(path) as arc:
         clips = [arc.info(n) | {"stored_name": n} for n in arc.names]
         shared = arc.shared_bytes()
+        catalog = arc.catalog_bytes
     size = os.path.getsize(path)
     payload = sum(c["bytes"] for c in clips)
     for c in clips:
         c["ratio"] = c["frame_count"] * c["joint_count"] * 28 / c["bytes"]
-    return {"path": str(path), "file_bytes": size, "payload_bytes": payload, "shared_bytes": shared, "clips": clips}
+    return {"path": str(path), "file_bytes": size, "payload_bytes": payload, "shared_bytes": shared,
+            "catalog_bytes": catalog, "clips": clips}
 
 
 def format_container_info(info: dict) -> str:
     sh = info["shared_bytes"]
     shared = sum(sh.values())
     parts = [f"{sh['skeletons']:,} shared skeletons" if sh["skeletons"] else "",
-             f"{sh['dictionary']:,} zstd dictionary" if sh["dictionary"] else ""]
+             f"{sh['dictionary']:,} zstd dictionary" if sh["dictionary"] else "",
+             f"{info['catalog_bytes']:,} catalog"]
     parts = ", ".join(p for p in parts if p)
+    rest = info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"]
     lines = [f"{info['path']}: {len(info['clips'])} clip(s), {info['file_bytes']:,} bytes "
-             f"({parts + ', ' if parts else ''}{info['file_bytes'] - info['payload_bytes'] - shared:,} HDF5 structure and attributes)"]
+             f"({parts}, {rest:,} HDF5 structure and attributes)"]
     for c in info["clips"]:
         s = (c.get("config") or {}).get("settings", {})
         lines.append(f"  {c['stored_name']}: {c['frame_count']} frames, {c['joint_count']} joints, {c['bytes']:,} bytes, "
