@@ -191,10 +191,11 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
                      decoded_rotations=dec_rot, decoded_translations=dec_tr, world_rotations=wr, world_positions=wp)
 
 
-def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None) -> np.ndarray:
+def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None, continuous: bool = True) -> np.ndarray:
     """One chunk's decoded rotations, component-major: ``(R, 4, L)`` from integers ``n (R, 3, L)``
     and the chunk's references ``(R, 3)``; `dequantize`'s formulas to a few ulps (SPEC.md 6.4),
-    with signs made continuous along the chunk.
+    with signs made continuous along the chunk (``continuous=False``: as E(n) gives them, for a
+    few frames that are not consecutive).
 
     The decoder's hot path, so the frame-independent part is folded into one 4 x 4 matrix per
     joint: with ``p = B (n s)``, ``|p| = s |n|`` (B is a rotation) and
@@ -226,11 +227,11 @@ def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None) -> np.ndarray
     # E(n) has w >= 0, so where a joint crosses 180 degrees from its reference the decoded sign
     # flips. Two rotations within 90 degrees of the reference (w >= cos 45°, |p|² <= tan²22.5°)
     # cannot have a negative dot product: only joints that leave that cap are checked.
-    far = np.nonzero(sq.max(axis=1) > _CAP)[0] if n.shape[2] > 1 else _NONE
+    far = np.nonzero(sq.max(axis=1) > _CAP)[0] if continuous and n.shape[2] > 1 else _NONE
     if far.size:
         e = out[far]
         dots = np.einsum("rkl,rkl->rl", e[:, :, 1:], e[:, :, :-1])
-        flips = np.cumsum(dots < 0, axis=1) % 2 == 1
+        flips = np.logical_xor.accumulate(dots < 0, axis=1)  # an odd number of sign changes so far
         if flips.any():
             sign = np.where(flips, -1.0, 1.0)
             out[far, :, 1:] *= sign[:, None, :]

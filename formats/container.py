@@ -503,20 +503,20 @@ class _ClipDecoder:
             # v_r = d_0 + sum over 1 <= j <= r of (r - j + 1) d_j: one product with integer
             # weights, exact in float64 for the same reason as the cumulative sums; only the
             # rows up to the last wanted frame were decoded
-            j = np.arange(ks.shape[0])[:, None]
-            weights = np.clip(np.asarray(rows)[None, :] - j + 1, 0, None).astype(np.float64)
+            j = _RAMP[: ks.shape[0]] if ks.shape[0] <= _RAMP.shape[0] else np.arange(ks.shape[0], dtype=np.float64)[:, None]
+            weights = np.maximum(np.array(rows, dtype=np.float64) + 1.0 - j, 0.0)
             weights[0] = 1.0
             ints = ks.T @ weights  # (C, m)
         else:
             ints = np.ascontiguousarray(self._joined(L, keys, ks, rs)[:, rows])
-        return self._assemble(ints, refs, None)
+        return self._assemble(ints, refs, None, continuous=False)  # pose() picks the hemisphere
 
     def _joined(self, L, keys, ks, rs):
         if rs.shape[0] == 0:
             rs = np.zeros((L - keys.size, self.cols), dtype=np.int64)  # keyframes only
         return np.ascontiguousarray(join(ks, rs, keys, L).T)
 
-    def _assemble(self, ints: np.ndarray, refs: np.ndarray, out):
+    def _assemble(self, ints: np.ndarray, refs: np.ndarray, out, continuous: bool = True):
         """Rotations and translations ``(m, J, ...)`` from a chunk's integers ``(C, m)``."""
         m = ints.shape[1]
         R, P = self.rot_joints.size, self.tr_joints.size
@@ -527,7 +527,8 @@ class _ClipDecoder:
         if R < self.const_rot.shape[0]:
             out_r[...] = self.const_rot
         if R:
-            rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, m), self.bases)
+            rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, m), self.bases,
+                                         continuous)
             out_r[:, self.rot_joints] = rot.transpose(2, 0, 1)
         if P < self.const_tr.shape[0]:
             out_t[...] = self.const_tr
@@ -553,6 +554,8 @@ class _ClipDecoder:
                              Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
 
 
+_RAMP = np.arange(1024, dtype=np.float64)[:, None]  # row indices of a chunk's key stream, as floats
+RAW_CACHE_BYTES = 16 << 20  # stored (compressed) bytes of the clips poses were taken from
 CHUNK_CACHE = 64  # decoded chunks an open file keeps for poses (~250 KB each for 31 joints)
 
 
@@ -625,6 +628,7 @@ class Archive:
         self._skeletons: dict = {}
         self._cache: OrderedDict = OrderedDict()
         self._touched: OrderedDict = OrderedDict()  # chunks a pose has read once, not yet kept
+        self._raw: OrderedDict = OrderedDict()  # clips' stored bytes, for poses
 
     def _open(self):
         """Check the format name and version, read the catalog and the dictionary."""
@@ -730,6 +734,23 @@ class Archive:
         with _hdf5_errors(self.path):
             return lo, ds[lo:hi].tobytes()
 
+    def _stored(self, name: str) -> tuple[int, bytes] | None:
+        """A clip's stored bytes ``(offset, bytes)``, read once for all its poses (one h5py read
+        instead of one a chunk), the last few clips kept up to RAW_CACHE_BYTES; None for a clip
+        larger than that."""
+        hit = self._raw.get(name)
+        if hit is not None:
+            self._raw.move_to_end(name)
+            return hit
+        _, index, _ = self._dataset(name)
+        if int(index[:, 1].sum()) > RAW_CACHE_BYTES:
+            return None
+        hit = self._span(name, 0, index.shape[0] - 2)
+        self._raw[name] = hit
+        while sum(len(b) for _, b in self._raw.values()) > RAW_CACHE_BYTES:
+            self._raw.popitem(last=False)
+        return hit
+
     def decoder(self, name: str) -> _ClipDecoder:
         dec = self._decoders.get(name)
         if dec is None:
@@ -805,7 +826,7 @@ class Archive:
         if len(self._touched) > 4 * CHUNK_CACHE:
             self._touched.popitem(last=False)
         dec = self.decoder(name)
-        return dec.rows(self._frame(name, c + 1), c, list(range(k, k + n)), f"{self.path}: clip {name!r}")
+        return dec.rows(self._frame(name, c + 1, self._stored(name)), c, list(range(k, k + n)), f"{self.path}: clip {name!r}")
 
     def _chunk(self, name: str, c: int):
         key = (name, c)
@@ -815,7 +836,7 @@ class Archive:
             return hit
         dec = self.decoder(name)
         what = f"{self.path}: clip {name!r}"
-        out = dec.chunk(self._frame(name, c + 1), c, what)
+        out = dec.chunk(self._frame(name, c + 1, self._stored(name)), c, what)
         self._cache[key] = out
         if len(self._cache) > CHUNK_CACHE:
             self._cache.popitem(last=False)

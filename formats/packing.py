@@ -101,11 +101,15 @@ def unpack_chunk(data: bytes, key_rows: int | None = None):
     if nkeys < 1 or nkeys > length or nres > length - nkeys or (nres not in (0, length - nkeys)):
         raise CorruptDataError("chunk header counts are inconsistent")
     pos = _HEADER.size
-    gaps, pos = _read_planes(buf, pos, nkeys - 1, 1)
-    keys = np.zeros(nkeys, dtype=np.int64)
-    np.cumsum(gaps[:, 0], out=keys[1:])
-    if (gaps <= 0).any() or keys[-1] != length - 1:
-        raise CorruptDataError("chunk keyframes are not increasing from its first to its last frame")
+    every = nkeys == length and 1 < nkeys and pos < len(buf) and buf[pos] == 1
+    if every and buf[pos + 1 : pos + nkeys] == b"\x02" * (nkeys - 1):  # every frame a key: gaps all zigzag(1)
+        keys, pos = np.arange(length, dtype=np.int64), pos + nkeys
+    else:
+        gaps, pos = _read_planes(buf, pos, nkeys - 1, 1)
+        keys = np.zeros(nkeys, dtype=np.int64)
+        np.cumsum(gaps[:, 0], out=keys[1:])
+        if (gaps <= 0).any() or keys[-1] != length - 1:
+            raise CorruptDataError("chunk keyframes are not increasing from its first to its last frame")
     refs, pos = _read_planes(buf, pos, 1, nref)
     refs = refs.reshape(-1)
     ks, pos = _read_planes(buf, pos, nkeys, cols, key_rows if nkeys == length else None)
