@@ -372,6 +372,30 @@ def test_cli_folders_in_and_out(data_dir, tmp_path, capsys):
     folder.mkdir()
     assert main(["decode", str(out), str(folder)]) == 0
     assert sorted(p.name for p in folder.iterdir()) == ["dataset-1_bow_angry_001.bvh", "dataset-1_run_normal_001.bvh"]
+    assert main(["decode", str(out), str(tmp_path / "new" / "made")]) == 0  # no suffix, not there: a new folder
+    assert len(list((tmp_path / "new" / "made").iterdir())) == 2
+    assert main(["decode", str(tmp_path / "missing.mch5"), str(tmp_path / "not_made")]) == 1
+    assert not (tmp_path / "not_made").exists()
+
+
+def test_cli_skip_bad_encodes_the_rest_and_names_what_it_skipped(data_dir, tmp_path, capsys):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "good.bvh").write_bytes((data_dir / "bandai_namco" / "dataset-1_bow_angry_001.bvh").read_bytes())
+    (src / "bad.bvh").write_text("HIERARCHY\nROOT a\n{\n OFFSET 0 0\n}\n")
+    out = tmp_path / "a.mch5"
+    assert main(["encode", str(src), str(out)]) == 1  # by default the first bad file stops it, nothing written
+    err = capsys.readouterr().err
+    assert "bad.bvh, line 4" in err and "--skip-bad" in err and not out.exists()
+    assert main(["encode", str(src), str(out), "--skip-bad", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [c["clip"] for c in report["clips"]] == ["good"]
+    assert len(report["skipped"]) == 1 and "bad.bvh, line 4: OFFSET needs 3 numbers" in report["skipped"][0]["error"]
+    with Archive(out) as a:
+        assert a.names == ["good"]
+    (src / "good.bvh").unlink()
+    assert main(["encode", str(src), str(tmp_path / "b.mch5"), "--skip-bad"]) == 1
+    assert "no input could be encoded" in capsys.readouterr().err and not (tmp_path / "b.mch5").exists()
 
 
 def test_cli_never_overwrites_inputs_or_leaves_half_files(data_dir, tmp_path, capsys):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
-from ..codec.errors import InvalidParameterError
+from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
 from ..formats.atomic import refuse_overwrite_input
 from ..formats.bvh import write_bvh
@@ -92,27 +92,42 @@ def cmd_encode(args) -> int:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, given)))
     refuse_overwrite_input(out, inputs)
     settings = settings_from_args(args)
-    encoded, rows = [], []
+    encoded, rows, skipped = [], [], []
     bar = ProgressBar(len(inputs), "encode", len(inputs) > 1 and sys.stderr.isatty())
     for path in inputs:
-        clip = read_input(args, path)
-        t = time.perf_counter()
-        enc = encode_clip(clip, settings, source={"file": Path(path).name, "bytes": Path(path).stat().st_size})
+        try:
+            clip = read_input(args, path)
+            t = time.perf_counter()
+            enc = encode_clip(clip, settings, source={"file": Path(path).name, "bytes": Path(path).stat().st_size})
+        except MocodecError as e:
+            message = str(e) if str(path) in str(e) else f"{path}: {e}"  # every message names its file
+            if not args.skip_bad:
+                bar.close()
+                e.args = (message + (" (--skip-bad encodes the other files and lists this one)" if len(inputs) > 1 else ""),)
+                raise
+            skipped.append({"file": str(path), "error": message})
+            bar.update()
+            continue
         rows.append(encode_row(clip, enc, time.perf_counter() - t, Path(path).stat().st_size))
         encoded.append(enc)
         bar.update()
     bar.close()
+    if not encoded:
+        raise InvalidParameterError(f"no input could be encoded ({len(skipped)} skipped; the first: {skipped[0]['error']})")
     write_archive(out, encoded)
     total = Path(out).stat().st_size
     if args.json:
-        print(json.dumps({"output": str(out), "file_bytes": total, "clips": rows}, indent=2))
+        print(json.dumps({"output": str(out), "file_bytes": total, "clips": rows, "skipped": skipped}, indent=2))
         return 0
+    for s in skipped:
+        print(f"skipped {s['error']}", file=sys.stderr)
     for r in rows:
         print(f"{r['clip']}: {r['frames']} frames, {r['bytes']:,} bytes, ratio {r['ratio']:.1f}:1 against raw float32 "
               f"({r['source_bytes'] / r['bytes']:.1f}:1 against the source file), {r['keyframes']} keyframes, "
               f"worst error {r['max_error_mm']:.4f} mm ({r['worst_joint']}, frame {r['worst_frame']}) "
               f"within {settings.max_error_mm:g} mm, {r['encode_seconds']:.2f} s")
-    print(f"wrote {out} ({total:,} bytes, {len(rows)} clip{'s' if len(rows) != 1 else ''})")
+    print(f"wrote {out} ({total:,} bytes, {len(rows)} clip{'s' if len(rows) != 1 else ''}"
+          f"{f'; {len(skipped)} file(s) skipped' if skipped else ''})")
     return 0
 
 
@@ -138,6 +153,9 @@ def _pick_clip(archive: Archive, name: str | None) -> str:
 
 def cmd_decode(args) -> int:
     src, out = args.input, args.output
+    if not Path(out).exists() and Path(out).suffix == "":  # a new folder, for every clip
+        Archive(src).close()  # a bad input fails before anything is made
+        Path(out).mkdir(parents=True)
     if Path(out).is_dir():
         return _decode_all(src, Path(out), args)
     refuse_overwrite_input(out, [src])
@@ -238,6 +256,9 @@ def add_parsers(sub, add_input_options) -> None:
                    help="'high' also grows each joint's step while the bound holds and compresses at zstd "
                         "level 15 instead of 9: about 5 %% smaller, ten times slower to encode, 5 %% slower to "
                         "decode (default: default)")
+    p.add_argument("--skip-bad", action="store_true",
+                   help="skip an input that cannot be read or encoded, name it with its error, and write the "
+                        "rest (default: stop at the first one and write nothing)")
     p.add_argument("--json", action="store_true", help="print JSON")
     add_input_options(p)
     p.set_defaults(run=cmd_encode)
@@ -246,7 +267,9 @@ def add_parsers(sub, add_input_options) -> None:
                        description="Decode a clip of a .mch5 file, whole or a frame range, to BVH with the source's "
                                    "skeleton and channel layout.")
     p.add_argument("input", metavar="IN.mch5")
-    p.add_argument("output", metavar="OUT.bvh|DIR", help="a BVH file, or an existing folder to get every clip as <clip>.bvh")
+    p.add_argument("output", metavar="OUT.bvh|DIR",
+                   help="a BVH file, or a folder to get every clip as <clip>.bvh (a name with no suffix that does "
+                        "not exist yet is made as a folder)")
     p.add_argument("--clip", default=None, metavar="NAME",
                    help="which clip of an archive (default: the only one; every clip when the output is a folder)")
     p.add_argument("--frames", default=None, metavar="A:B", help="frames A to B-1 (default: all)")
