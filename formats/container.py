@@ -263,9 +263,10 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
     names = {}
     taken: set = set()
     with atomic_path(path) as tmp:
-        # latest object headers and no metadata block aggregation keep a small file small;
+        # 1.10 object headers (the newest that SPEC.md promises readers: no later feature slips in with
+        # a newer libhdf5) and no metadata block aggregation keep a small file small;
         # fixed-length strings stay in the object header (variable-length ones cost a 4 KiB heap)
-        with h5py.File(tmp, "w", libver="latest", meta_block_size=0) as f:
+        with h5py.File(tmp, "w", libver=("v110", "v110"), meta_block_size=0) as f:
             # the root's attributes are written last, once its links exist: 53 bytes less
             # unused header space in a one-clip file
             root = {"format": _fixed(FORMAT_NAME), "format_version": np.int64(FORMAT_VERSION), "writer": _fixed(WRITER)}

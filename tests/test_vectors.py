@@ -108,3 +108,16 @@ def test_a_flipped_byte_is_reported_never_decoded_into_other_motion(name, tmp_pa
             np.testing.assert_array_equal(clip.translations, exp[f"{n}/translations"])
         outcomes["same motion"] += 1
     assert outcomes["rejected"] > 0.9 * len(data) / 5
+
+
+def test_files_use_only_hdf5_1_10_structures(tmp_path):
+    """SPEC.md promises readers with libhdf5 1.10: the writer pins its format bounds to 1.10, so
+    a newer libhdf5 cannot slip in a superblock (or object) version that 1.10 does not read."""
+    from mocodec.formats.bvh import read_bvh as load
+    from mocodec.formats.container import encode_clip, write_archive
+
+    out = tmp_path / "fresh.mch5"
+    write_archive(out, [encode_clip(load(VECTORS / "valid" / "run30.bvh"))])
+    for path in [out, *VALID]:
+        head = path.read_bytes()[:9]
+        assert head[:8] == b"\x89HDF\r\n\x1a\n" and head[8] <= 3  # superblock version 3 is 1.10's
