@@ -267,7 +267,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
         # a newer libhdf5) and no metadata block aggregation keep a small file small;
         # fixed-length strings stay in the object header (variable-length ones cost a 4 KiB heap)
         with h5py.File(tmp, "w", libver=("v110", "v110"), meta_block_size=0) as f:
-            # the root's attributes are written last, once its links exist: 53 bytes less
+            # the root's attributes are written last, once its links exist: 128 bytes less
             # unused header space in a one-clip file
             root = {"format": _fixed(FORMAT_NAME), "format_version": np.int64(FORMAT_VERSION), "writer": _fixed(WRITER)}
             # one configuration in the catalog when every clip shares it (an archive made by
