@@ -17,8 +17,9 @@ from . import quat
 from .errors import InvalidParameterError
 from .keyframes import METHODS, select_keyframes
 from .kinematics import forward_kinematics
-from .lattice import Quantized, basis_for, dequantize, quantize
+from .lattice import Quantized, basis_for, chunk_of_frames, dequantize, quantize, splice
 from .metrics import ACL_SHELL_MM, matrix_columns, shell_from_world, shell_worst
+from .repair import repair
 from .streams import join, split
 
 __all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD"]
@@ -245,6 +246,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     world = forward_kinematics(sk, clip.rotations, clip.translations)
     world_r_jm = np.ascontiguousarray(np.swapaxes(world[0], 0, 1))  # joint-major, as quantize's
     world_p_jm = np.ascontiguousarray(np.swapaxes(world[1], 0, 1))
+    world4 = (world[0], world[1], world_r_jm, world_p_jm)
     lever = levers(sk, shell)
     rot_joints, tr_joints = _coded_tracks(clip, 0.01 * bound, lever)
     const_rot = clip.rotations[0].copy()
@@ -255,8 +257,23 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
 
     bases, basis_quats = chart_bases(clip.rotations, rot_joints)
 
-    def lattice_with(rs, ts):
-        lat = quantize(sk, world[0], world[1], clip.rotations, const_tr[None], rot_joints, rs, tr_joints, ts, starts, bases)
+    chunk_of = chunk_of_frames(starts, frames)
+
+    def lattice_with(rs, ts, force=None, only=None, base=None):
+        if only is None:
+            lat = quantize(sk, world[0], world[1], clip.rotations, const_tr[None], rot_joints, rs, tr_joints, ts, starts,
+                           bases, force)
+        else:  # requantize frames ``only`` of ``base`` (with their chunks' first frames) and splice them in
+            chunks = np.unique(chunk_of[only])
+            whole = chunks[np.isin(starts[chunks], only)]
+            rows = np.unique(np.concatenate([starts[chunks], only] + [np.arange(starts[c], ends[c] + 1) for c in whole]))
+            sub_starts = np.searchsorted(rows, starts[chunks])
+            sub_force = (np.searchsorted(rows, force[0]), force[1], force[2])
+            part = quantize(sk, world[0][rows], world[1][rows], clip.rotations[rows], const_tr[None], rot_joints, rs,
+                            tr_joints, ts, sub_starts, bases, sub_force)
+            lat = splice(base, part, rows, chunks)
+            _check_range(part, settings)
+            return lat, rows
         _check_range(lat, settings)
         return lat
 
@@ -272,9 +289,33 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     stats: dict = {"passes": 0}
     residuals = settings.residuals
     if residuals:
-        lat, err = _search_scale(lattice_for, lambda lat: check(lat, None, True), bound, stats)
+        error_of = lambda lat: check(lat, None, True)  # noqa: E731
         if settings.effort == "high":
-            lat = _grow_steps(lat, lattice_with, lambda lat: check(lat, None, True), bound, stats)
+            lat, err = _search_scale(lattice_for, error_of, bound, stats)
+            lat = _grow_steps(lat, lattice_with, error_of, bound, stats)
+            err = error_of(lat)
+            for factor in BOLDER_HIGH:  # the boldest that can be mended
+                bolder = _bolder(sk, world4, lat.rot_steps * factor, lat.tr_steps, lattice_with, bound, shell, starts, stats)
+                if bolder is not None:
+                    lat, err = bolder
+                    break
+            lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, shell, starts, stats)
+        else:
+            # one pass at the guess tells the largest scale that holds the bound (to the +-8 %
+            # of its jumps): go BOLDER from there, and search only if that cannot be mended
+            scale = SCALE_GUESS * bound
+            worst = float(error_of(lattice_for(scale)).max())
+            stats["passes"] += 1
+            stats["trace"] = [(SCALE_GUESS, worst / bound)]
+            if not 0.92 * bound <= worst <= bound:
+                scale *= 0.975 * bound / max(worst, 1e-30)
+            rs, ts = _steps(scale, lever, rot_joints, tr_joints)
+            bolder = _bolder(sk, world4, rs * BOLDER, ts, lattice_with, bound, shell, starts, stats)
+            if bolder is not None:
+                lat, err = bolder
+                stats["scale"] = scale * BOLDER
+            else:
+                lat, err = _search_scale(lattice_for, error_of, bound, stats)
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
         if _key_count(settings, frames) is None and settings.max_error_mm >= KEYS_ONLY_FROM_MM and frames > 2:
             # at looser bounds a keyframes-only plan is often smaller: keep whichever is
@@ -352,6 +393,58 @@ def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int =
             best = (scale, lat, err)
     stats["scale"] = best[0]
     return best[1], best[2]
+
+
+# Rotation steps this much larger than the largest global scale that holds the bound, with the
+# few bone-frames over it mended (`repair`): on 19 dev clips at 0.1 mm, 1.1 -> 2.0 % fewer
+# bytes, 1.2 -> 3.6 %, 1.3 -> 4.9 %, 1.45 -> 4.8 % (6 clips could not be mended), 1.6 -> 1.6 %.
+# Taken from one pass's estimate of that scale, not a search, it saves the search's passes.
+BOLDER = 1.3
+BOLDER_HIGH = (1.45, 1.3, 1.15)  # on the per-joint steps `_grow_steps` found
+
+
+def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, shell: float, starts, stats: dict):
+    """``(lattice, errors)`` with these steps and the bound held by `repair.repair`, or None
+    when it cannot be mended. (Callers grow the rotation steps only: moving rotation integers
+    cannot mend a translation's rounding.)"""
+    rs = _float32_down(np.asarray(rot_steps, dtype=np.float64))
+    trial = lattice_with(rs, tr_steps)
+    passes = [1]
+
+    def requantize(force):
+        # only the frames with moved integers, and the first frame of their chunks (or the
+        # whole chunk where its first frame moved: the references below it move too)
+        passes[0] += 1
+        return lattice_with(rs, tr_steps, force, only=force[0], base=trial)
+
+    try:
+        mended = repair(skeleton, world, trial, requantize, bound, shell, starts)  # world: (W, P, W_jm, P_jm)
+    except InvalidParameterError:  # a frame re-quantized apart from its spinning chunk ran off the lattice
+        mended = None
+    stats["passes"] += passes[0]
+    if mended is None:
+        return None
+    bold, moved, err = mended
+    stats["moved"] = moved
+    return bold, err
+
+
+# Effort "high", last: each joint's rotation step grown by these factors in turn, one joint at a
+# time, where `repair` mends what that breaks. On 8 Bandai clips: 1.15 once -> 1.8 % fewer
+# bytes for 2.6 times the time of effort high without it; 1.15 twice -> 2.7 %; 1.25 then 1.1
+# -> 2.9 %, for 3.7 times.
+GROW_MENDED = (1.25, 1.1)
+
+
+def _grow_mended(skeleton, world, lat, err, lattice_with, bound, shell, starts, stats):
+    for factor in GROW_MENDED:
+        for i in range(lat.rot_steps.size):
+            rs = lat.rot_steps.copy()
+            rs[i] *= factor
+            bolder = _bolder(skeleton, world, rs, lat.tr_steps, lattice_with, bound, shell, starts, stats)
+            if bolder is not None:
+                lat, err = bolder
+    return lat, err
 
 
 def _grow_steps(lat, lattice_with, error_of, bound: float, stats: dict, factor: float = 1.25, rounds: int = 2):

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import quat
 
-__all__ = ["Quantized", "quantize", "dequantize", "chunk_of_frames"]
+__all__ = ["Quantized", "quantize", "splice", "dequantize", "chunk_of_frames"]
 
 
 class Quantized:
@@ -60,6 +60,17 @@ class Quantized:
             setattr(self, name, value)
             return value
         raise AttributeError(name)
+
+
+def splice(base: Quantized, part: Quantized, frames: np.ndarray, chunks: np.ndarray) -> Quantized:
+    """``base``, changed in place: its ``frames`` and the references of its ``chunks`` replaced
+    by ``part``'s (a `quantize` of just those frames with the same steps, each chunk's first
+    frame the first of its frames there, so that references and signs come out as the whole
+    clip's would)."""
+    for name in Quantized._TIME_MAJOR:
+        getattr(base, "jm_" + name)[:, chunks if name == "rot_ref" else frames] = getattr(part, "jm_" + name)
+        base.__dict__.pop(name, None)  # a time-major view made earlier is stale now
+    return base
 
 
 def _identity_bases(n: int) -> np.ndarray:
@@ -118,9 +129,11 @@ _SPIN_W = float(np.cos(np.radians(135.0)))  # w of a 270-degree turn
 
 
 def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints, rot_steps,
-             tr_joints, tr_steps, chunk_starts, rot_bases=None) -> Quantized:
+             tr_joints, tr_steps, chunk_starts, rot_bases=None, force=None) -> Quantized:
     """Quantize closed loop (module docstring). ``world_rot/world_pos`` are the original's FK;
     ``rotations/translations`` its local tracks (tracks not coded keep their first frame).
+    ``force = (frames (k,), rotation columns (k,), integers (k, 3))`` sets those rotation
+    integers instead of rounding them; everything below them follows closed loop.
 
     Works on joint-major copies ``(J, T, ...)``: gathering a level's parents then moves
     contiguous blocks (as in `kinematics.forward_kinematics`).
@@ -163,6 +176,10 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
             ref = quat.from_mrp(from_chart(a * steps))[:, chunk]  # (n, T, 4)
             rel = _chunk_signs(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
             n = np.round(to_chart(quat.to_mrp(rel)) / steps)
+            if force is not None:
+                here = np.isin(force[1], cols)
+                if here.any():
+                    n[np.searchsorted(cols, force[1][here]), force[0][here]] = force[2][here]
             rot_ref[cols] = a
             rot_ints[cols] = n
             dec_rot[coded] = quat.mul(ref, quat.from_mrp(from_chart(n * steps)))

@@ -1,0 +1,157 @@
+"""Bolder lattices: a larger step on every joint, and the few bone-frames it puts over the bound
+brought back under it by moving single integers to a neighbouring lattice point.
+
+The worst shell error of a lattice is a maximum over every joint and frame, set by the rare
+frames where several joints' rounding errors line up. At 1.3 times the largest global step that
+holds the bound, about one bone-frame in 200 is over it (517 of 109,631 on 19 dev clips at
+0.1 mm), while every value's integers shrink by a factor of 1.3. For each such bone-frame the
+encoder tries the 26 lattice neighbours of the joint's own rotation integers and of its two
+nearest coded ancestors, and keeps the move whose estimated errors over the moved joint's
+subtree are lowest (at one frame, moves in subtrees apart from each other). Those frames are
+then quantized again, closed loop, with the moved integers fixed (`lattice.quantize`'s
+``force``), and checked exactly; another round fixes what the estimate missed. The caller
+keeps the lattice only if nothing is left over the bound.
+
+The estimate: moving joint ``a``'s rotation by ``Δ`` in the world turns its shell, and shifts
+each child subtree rigidly by ``Δ v - v`` (``v`` the child's offset from ``a``, decoded), since
+closed-loop quantization puts the children's rotations back on the original (and re-quantizes a
+child's coded translation to its original place).
+"""
+
+from __future__ import annotations
+
+from itertools import product
+
+import numpy as np
+
+from . import quat
+from .lattice import Quantized, chunk_of_frames
+from .metrics import shell_from_world, shell_worst
+
+__all__ = ["exact_errors", "repair"]
+
+_MOVES = np.array([d for d in product((-1, 0, 1), repeat=3) if any(d)], dtype=np.int64)  # (26, 3)
+
+
+def exact_errors(world, lat: Quantized, shell: float, bound: float, rows=None) -> np.ndarray:
+    """Shell errors ``(T, J)``, or of frames ``rows`` (``world`` as `repair` takes it): exact
+    wherever above ``bound`` (and at the maximum), an upper bound below it elsewhere
+    (`metrics.shell_worst`)."""
+    W, P, W_jm, P_jm = world
+    wr, wp = lat.jm_world_rotations, lat.jm_world_positions
+    if rows is not None:
+        W, P, W_jm, P_jm, wr, wp = W[rows], P[rows], W_jm[:, rows], P_jm[:, rows], wr[:, rows], wp[:, rows]
+    err = shell_worst(W_jm, P_jm, wr, wp, shell).T
+    over = np.nonzero(err > bound)
+    if over[0].size:
+        err[over] = shell_from_world(W[over], P[over], wr[over[1], over[0]], wp[over[1], over[0]], shell)
+    return err
+
+
+def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: float, chunk_starts: np.ndarray,
+           rounds: int = 4, target: float = 0.97):
+    """``(lattice, moved integers, errors (T, J))`` with every bone-frame within ``bound``, or None.
+
+    ``world``: the original's world rotations and positions, time-major, then the same
+    joint-major (contiguous copies, for the exact check); ``requantize(force)``
+    quantizes the same clip with the same steps and ``force`` (`lattice.quantize`), returning
+    the lattice and the frames that may have changed.
+    """
+    W, P = world[:2]
+    frames, J = W.shape[:2]
+    parents = skeleton.parents
+    kids: list[list[int]] = [[] for _ in range(J)]
+    for j in range(J):
+        if parents[j] >= 0:
+            kids[parents[j]].append(j)
+    subtree: list[list[int]] = [[] for _ in range(J)]
+    for j in range(J - 1, -1, -1):  # parents come before their children
+        subtree[j] = [j] + [d for c in kids[j] for d in subtree[c]]
+    in_subtree = np.zeros((J, J), dtype=bool)  # [a, d]: d is a or below it
+    for j in range(J):
+        in_subtree[j, subtree[j]] = True
+    rot_pos = np.full(J, -1)
+    rot_pos[lat.rot_joints] = np.arange(lat.rot_joints.size)
+    tr_coded = np.zeros(J, dtype=bool)
+    tr_coded[lat.tr_joints] = True
+    chunk = chunk_of_frames(chunk_starts, frames)
+    cap = max(50, frames * J // 250)  # more than this and the step is too bold to mend
+    forced: dict = {}
+    err = exact_errors(world, lat, shell, bound)
+    for _ in range(rounds):
+        over = np.nonzero(err > bound)
+        if over[0].size == 0:
+            return lat, len(forced), (err if not forced else exact_errors(world, lat, shell, bound))
+        if over[0].size > cap:
+            return None
+        wr, wp = lat.jm_world_rotations, lat.jm_world_positions  # joint-major: [joint, frame]
+        # every bone-frame over the bound, worst first within its frame, and the coded joints
+        # that can move it: itself and its two nearest coded ancestors
+        order = np.lexsort((-err[over], over[0]))
+        ts, js = over[0][order], over[1][order]
+        is_over = err > bound
+        cand_t, cand_a, cand_v = [], [], []
+        for v, (t, j) in enumerate(zip(ts, js)):
+            a, n = int(j), 0
+            while a >= 0 and n < 3:
+                if rot_pos[a] >= 0:
+                    cand_t.append(t), cand_a.append(a), cand_v.append(v)
+                    n += 1
+                a = parents[a]
+        cand_t, cand_a, cand_v = np.array(cand_t, dtype=np.int64), np.array(cand_a, dtype=np.int64), np.array(cand_v)
+        cand_j = js[cand_v] if cand_v.size else cand_v
+        best_score = np.full(cand_t.size, np.inf)
+        best_ints = np.zeros((cand_t.size, 3), dtype=np.int64)
+        for a in np.unique(cand_a):  # every candidate move of joint a, all its frames at once
+            rows = np.nonzero(cand_a == a)[0]
+            t = cand_t[rows]
+            col = rot_pos[a]
+            n0 = lat.jm_rot_ints[col, t]  # (n, 3)
+            basis_t = lat.rot_bases[col].T
+            ref = quat.from_mrp((lat.jm_rot_ref[col, chunk[t]] * lat.rot_steps[col]) @ basis_t)
+            local = quat.mul(ref[:, None], quat.from_mrp(((n0[:, None] + _MOVES) * lat.rot_steps[col]) @ basis_t))
+            Ra = quat.mul(wr[parents[a], t][:, None], local) if parents[a] >= 0 else local  # (n, 26, 4)
+            score = shell_from_world(W[t, a][:, None], P[t, a][:, None], Ra, wp[a, t][:, None], shell)
+            score[is_over[t, a] & (cand_j[rows] != a)] = 0.0  # another bone-frame's own move mends it
+            turn = quat.mul(Ra, quat.conj(wr[a, t])[:, None])
+            for c in kids[a]:
+                sub = subtree[c]
+                if tr_coded[c]:
+                    shift = np.zeros((1, 1, 1, 3))
+                else:
+                    v = wp[c, t] - wp[a, t]  # (n, 3)
+                    shift = (quat.rotate(turn, v[:, None]) - v[:, None])[:, :, None]  # (n, 26, 1, 3)
+                e = shell_from_world(W[t][:, sub][:, None], P[t][:, sub][:, None], np.swapaxes(wr[sub][:, t], 0, 1)[:, None],
+                                     np.swapaxes(wp[sub][:, t], 0, 1)[:, None] + shift, shell)  # (n, 26, |sub|)
+                others = is_over[t][:, sub] & (np.asarray(sub)[None] != cand_j[rows][:, None])  # left to their own moves
+                score = np.maximum(score, np.where(others[:, None], 0.0, e).max(axis=2))
+            k = np.argmin(score, axis=1)
+            best_score[rows] = score[np.arange(rows.size), k]
+            best_ints[rows] = n0 + _MOVES[k]
+        # per bone-frame, the best move of its chain that mends it, if its subtree is apart from
+        # the moves taken at the same frame (moves in disjoint subtrees do not interact)
+        moved, taken = False, {}
+        for v in range(ts.size):
+            t, j = int(ts[v]), int(js[v])
+            here = taken.setdefault(t, [])
+            if any(in_subtree[m, j] for m in here):
+                continue  # a move above it changes it: measured again next round
+            rows = [r for r in np.nonzero(cand_v == v)[0]
+                    if not any(in_subtree[m, cand_a[r]] or in_subtree[cand_a[r], m] for m in here)]
+            if not rows:
+                continue
+            r = rows[int(np.argmin(best_score[rows]))]
+            if best_score[r] <= target * bound:
+                forced[(t, int(rot_pos[cand_a[r]]))] = best_ints[r]
+                here.append(int(cand_a[r]))
+                moved = True
+        if not moved:
+            return None
+        keys = list(forced)
+        force = (np.array([k[0] for k in keys]), np.array([k[1] for k in keys]), np.array([forced[k] for k in keys]))
+        lat, rows = requantize(force)
+        err = err.copy()
+        err[rows] = exact_errors(world, lat, shell, bound, rows)  # the other frames did not change
+    if err.max() > bound:
+        return None
+    return lat, len(forced), exact_errors(world, lat, shell, bound)  # its maximum exact, as the plan reports it
