@@ -46,8 +46,9 @@ class EncoderSettings:
             smaller plan, which the file then records.
         chunk_frames: target frames per chunk, the unit of random access (default 256).
         effort: ``"default"``, or ``"high"`` to also grow each joint's step while the checked
-            bound still holds (about 20-40 more quantization passes: smaller, slower); the
-            container then compresses at a higher zstd level too.
+            bound still holds, or while `repair` can mend what that breaks (many more
+            quantization passes: about 6 % smaller, 20 to 35 times slower); the container then
+            compresses at a higher zstd level too.
     """
 
     max_error_mm: float = 0.1
@@ -302,9 +303,17 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
             lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, shell, starts, stats)
         else:
             # one pass at the guess tells the largest scale that holds the bound (to the +-8 %
-            # of its jumps): go BOLDER from there, and search only if that cannot be mended
+            # of its jumps): go BOLDER from there, and search only if that cannot be mended.
+            # From four chunks up, every other chunk is enough to tell it.
             scale = SCALE_GUESS * bound
-            worst = float(error_of(lattice_for(scale)).max())
+            probe = starts[::2] if starts.size >= 4 else starts
+            rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
+            rs, ts = _steps(scale, lever, rot_joints, tr_joints)
+            part = quantize(sk, world[0][rows], world[1][rows], clip.rotations[rows], const_tr[None], rot_joints, rs,
+                            tr_joints, ts, np.searchsorted(rows, probe), bases)
+            _check_range(part, settings)
+            worst = float(shell_worst(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
+                                      part.jm_world_positions, shell).max())
             stats["passes"] += 1
             stats["trace"] = [(SCALE_GUESS, worst / bound)]
             if not 0.92 * bound <= worst <= bound:

@@ -253,9 +253,9 @@ def add_parsers(sub, add_input_options) -> None:
     p.add_argument("--chunk-frames", type=int, default=256, metavar="N",
                    help="frames per chunk, the unit of random access (default: 256)")
     p.add_argument("--effort", choices=["default", "high"], default="default",
-                   help="'high' also grows each joint's step while the bound holds and compresses at zstd "
-                        "level 15 instead of 9: about 5 %% smaller, ten times slower to encode, 5 %% slower to "
-                        "decode (default: default)")
+                   help="'high' also grows each joint's step while the bound holds (or can be mended) and "
+                        "compresses at zstd level 15 instead of 9: about 6 %% smaller, 20 to 35 times slower to "
+                        "encode, 5 %% slower to decode (default: default)")
     p.add_argument("--skip-bad", action="store_true",
                    help="skip an input that cannot be read or encoded, name it with its error, and write the "
                         "rest (default: stop at the first one and write nothing)")

@@ -350,7 +350,7 @@ def add_parser(sub, add_input_options) -> None:
                                                                   f"choices: {', '.join(METHODS)})")
     p.add_argument("--no-residuals", action="store_true", help="keyframes only (default: keyframes plus residuals)")
     p.add_argument("--effort", choices=["default", "high"], default="default",
-                   help="encoder effort (default: default; 'high' is smaller and about ten times slower)")
+                   help="encoder effort (default: default; 'high' is about 6 %% smaller and 20 to 35 times slower)")
     p.add_argument("--csv", metavar="OUT.csv", help="write every row (all columns) as CSV")
     p.add_argument("--plot", metavar="OUT.png|svg", help="draw the rate-distortion curves (needs matplotlib: pip install 'mocodec[plot]')")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
