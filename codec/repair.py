@@ -90,16 +90,16 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
         order = np.lexsort((-err[over], over[0]))
         ts, js = over[0][order], over[1][order]
         is_over = err > bound
-        cand_t, cand_a, cand_v = [], [], []
+        cands = []  # (frame, joint to move, which bone-frame over)
         for v, (t, j) in enumerate(zip(ts, js)):
             a, n = int(j), 0
             while a >= 0 and n < 3:
                 if rot_pos[a] >= 0:
-                    cand_t.append(t), cand_a.append(a), cand_v.append(v)
+                    cands.append((t, a, v))
                     n += 1
                 a = parents[a]
-        cand_t, cand_a, cand_v = np.array(cand_t, dtype=np.int64), np.array(cand_a, dtype=np.int64), np.array(cand_v)
-        cand_j = js[cand_v] if cand_v.size else cand_v
+        cand_t, cand_a, cand_v = (np.array(x, dtype=np.int64) for x in zip(*cands)) if cands else (np.zeros(0, np.int64),) * 3
+        cand_j = js[cand_v]
         best_score = np.full(cand_t.size, np.inf)
         best_ints = np.zeros((cand_t.size, 3), dtype=np.int64)
         for a in np.unique(cand_a):  # every candidate move of joint a, all its frames at once
