@@ -518,7 +518,7 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
 
 
 # Keys-only: the selector seeds this share of the frames, then the encoder inserts keys where the
-# decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.849 and 0.702 of the bytes
+# decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.848 and 0.700 of the bytes
 # of the fewest selector keys that hold the bound (benchmarks/bench_codec.py keys); seeds from
 # 2 % to 20 % of the frames gave results within 1 % of each other.
 KEYS_ONLY_SEED = 0.02

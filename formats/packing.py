@@ -12,8 +12,8 @@ Layout of one chunk before zstd (all integers little-endian):
 column (all of column 0 in time order, then column 1, ...), and split into byte planes: one byte
 ``W`` (1-4, the bytes the largest value needs), then the lowest byte of every value, then the
 next byte of every value, up to ``W`` planes. Measured on 35 dev clips (benchmarks/bench_layout.py,
-docs/performance.md): byte planes beat u8-with-escapes by 10 % on Bandai and tie on HDM05;
-column order beats frame order by 6-20 %; second differences beat first differences by 8-34 %.
+rerun after the bolder lattices): byte planes beat u8-with-escapes by 9 % on Bandai and tie on HDM05;
+column order beats frame order by 6-20 %; second differences beat first differences by 8-35 %.
 """
 
 from __future__ import annotations
