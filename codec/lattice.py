@@ -179,7 +179,7 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
             if force is not None:
                 here = np.isin(force[1], cols)
                 if here.any():
-                    n[np.searchsorted(cols, force[1][here]), force[0][here]] = force[2][here]
+                    n[np.searchsorted(cols, force[1][here]), force[0][here]] = force[2][here]  # cols increase
             rot_ref[cols] = a
             rot_ints[cols] = n
             dec_rot[coded] = quat.mul(ref, quat.from_mrp(from_chart(n * steps)))

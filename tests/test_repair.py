@@ -50,6 +50,7 @@ def test_a_frame_subset_requantized_and_spliced_is_the_whole_clip_requantized(hd
     moves = np.array([[1, 0, -1], [0, 1, 0], [1, 1, 1], [-1, 0, 0], [0, 0, 1]])
     force = (frames, cols, base.rot_ints[frames, cols] + moves)
     want = full(force)
+    np.testing.assert_array_equal(want.rot_ints[frames, cols], force[2])  # each lands on its own joint and frame
     chunks = np.unique(np.searchsorted(starts, frames, side="right") - 1)
     rows = np.unique(np.concatenate([starts[chunks], frames, np.arange(128, 192)]))
     part = frames_of(rows, np.searchsorted(rows, starts[chunks]), (np.searchsorted(rows, frames), cols, force[2]))
