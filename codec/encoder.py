@@ -260,18 +260,24 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
 
     chunk_of = chunk_of_frames(starts, frames)
 
+    def quantize_rows(rs, ts, rows, sub_starts, force=None):
+        """`quantize` of the clip's frames ``rows`` (all when None), chunks starting at ``sub_starts``."""
+        if rows is None:
+            return quantize(sk, world[0], world[1], clip.rotations, const_tr[None], rot_joints, rs, tr_joints, ts,
+                            sub_starts, bases, force)
+        return quantize(sk, world[0][rows], world[1][rows], clip.rotations[rows], const_tr[None], rot_joints, rs,
+                        tr_joints, ts, sub_starts, bases, force)
+
     def lattice_with(rs, ts, force=None, only=None, base=None):
         if only is None:
-            lat = quantize(sk, world[0], world[1], clip.rotations, const_tr[None], rot_joints, rs, tr_joints, ts, starts,
-                           bases, force)
+            lat = quantize_rows(rs, ts, None, starts, force)
         else:  # requantize frames ``only`` of ``base`` (with their chunks' first frames) and splice them in
             chunks = np.unique(chunk_of[only])
             whole = chunks[np.isin(starts[chunks], only)]
             rows = np.unique(np.concatenate([starts[chunks], only] + [np.arange(starts[c], ends[c] + 1) for c in whole]))
             sub_starts = np.searchsorted(rows, starts[chunks])
             sub_force = (np.searchsorted(rows, force[0]), force[1], force[2])
-            part = quantize(sk, world[0][rows], world[1][rows], clip.rotations[rows], const_tr[None], rot_joints, rs,
-                            tr_joints, ts, sub_starts, bases, sub_force)
+            part = quantize_rows(rs, ts, rows, sub_starts, sub_force)
             lat = splice(base, part, rows, chunks)
             _check_range(part, settings)
             return lat, rows
@@ -309,8 +315,7 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
             probe = starts[::2] if starts.size >= 4 else starts
             rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-            part = quantize(sk, world[0][rows], world[1][rows], clip.rotations[rows], const_tr[None], rot_joints, rs,
-                            tr_joints, ts, np.searchsorted(rows, probe), bases)
+            part = quantize_rows(rs, ts, rows, np.searchsorted(rows, probe))
             _check_range(part, settings)
             worst = float(shell_worst(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
                                       part.jm_world_positions, shell).max())

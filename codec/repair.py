@@ -59,11 +59,7 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
     """
     W, P = world[:2]
     frames, J = W.shape[:2]
-    parents = skeleton.parents
-    kids: list[list[int]] = [[] for _ in range(J)]
-    for j in range(J):
-        if parents[j] >= 0:
-            kids[parents[j]].append(j)
+    parents, kids = skeleton.parents, skeleton.children
     subtree: list[list[int]] = [[] for _ in range(J)]
     for j in range(J - 1, -1, -1):  # parents come before their children
         subtree[j] = [j] + [d for c in kids[j] for d in subtree[c]]
@@ -78,18 +74,18 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
     cap = max(50, frames * J // 250)  # more than this and the step is too bold to mend
     forced: dict = {}
     err = exact_errors(world, lat, shell, bound)
-    for _ in range(rounds):
-        over = np.nonzero(err > bound)
-        if over[0].size == 0:
+    for done in range(rounds + 1):
+        is_over = err > bound
+        over = np.nonzero(is_over)
+        if over[0].size == 0:  # mended; after moves the maximum is made exact, as the plan reports it
             return lat, len(forced), (err if not forced else exact_errors(world, lat, shell, bound))
-        if over[0].size > cap:
+        if done == rounds or over[0].size > cap:
             return None
         wr, wp = lat.jm_world_rotations, lat.jm_world_positions  # joint-major: [joint, frame]
         # every bone-frame over the bound, worst first within its frame, and the coded joints
         # that can move it: itself and its two nearest coded ancestors
         order = np.lexsort((-err[over], over[0]))
         ts, js = over[0][order], over[1][order]
-        is_over = err > bound
         cands = []  # (frame, joint to move, which bone-frame over)
         for v, (t, j) in enumerate(zip(ts, js)):
             a, n = int(j), 0
@@ -152,6 +148,3 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
         lat, rows = requantize(force)
         err = err.copy()
         err[rows] = exact_errors(world, lat, shell, bound, rows)  # the other frames did not change
-    if err.max() > bound:
-        return None
-    return lat, len(forced), exact_errors(world, lat, shell, bound)  # its maximum exact, as the plan reports it
