@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from _common import DATA, best_time
-from mocodec.codec.encoder import EncoderSettings
+from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.codec.errors import InvalidParameterError
 from mocodec.codec.metrics import shell_errors
 from mocodec.formats.acclaim import read_amc
-from mocodec.formats.container import Archive, encode_clip, write_archive
+from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 
 ANCHORS = DATA.parent / "anchors"
@@ -46,7 +46,7 @@ def _encode_one(args):
     key, settings = args
     clip = load_clip(_source(key))
     t = time.perf_counter()
-    enc = encode_clip(clip, settings)
+    enc = encode(clip, settings)
     seconds = time.perf_counter() - t
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "c.mch5"
@@ -136,7 +136,7 @@ def access():
               f"({len(keys)} clips)")
     # container overhead: one 301-frame clip, then an archive of 100 clips
     clip = load_clip(DATA / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc")
-    enc = encode_clip(clip)
+    enc = encode(clip)
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "one.mch5"
         write_archive(p, [enc])
@@ -145,7 +145,7 @@ def access():
         print(f"one {clip.frame_count}-frame clip: file {size:,} bytes, data {enc.size:,}; HDF5 structure {st:,} bytes "
               f"({100 * st / size:.1f} %), catalog and attributes {size - enc.size - st:,}")
         files = sorted((DATA / "hdm05/amc").glob("*.amc")) + sorted((DATA / "bandai_namco").glob("*.bvh"))
-        encs = [encode_clip(load_clip(f)) for f in files[:100]]
+        encs = [encode(load_clip(f)) for f in files[:100]]
         p = Path(d) / "many.mch5"
         write_archive(p, encs)
         size = p.stat().st_size
@@ -160,15 +160,15 @@ def _keys_only_pair(args):
     """(clip, bound, frames, refined keys, refined bytes, selector-only keys, selector-only bytes)."""
     path, bound = args
     clip = load_clip(path)
-    refined = encode_clip(clip, EncoderSettings(max_error_mm=bound, residuals=False))
+    refined = encode(clip, EncoderSettings(max_error_mm=bound, residuals=False))
     lo, hi, best = 2, clip.frame_count, None  # fewest lri-greedy keys that hold the bound alone
     while lo < hi:
         mid = (lo + hi) // 2
         try:
-            best, hi = encode_clip(clip, EncoderSettings(max_error_mm=bound, residuals=False, keyframes=mid)), mid
+            best, hi = encode(clip, EncoderSettings(max_error_mm=bound, residuals=False, keyframes=mid)), mid
         except InvalidParameterError:
             lo = mid + 1
-    best = best or encode_clip(clip, EncoderSettings(max_error_mm=bound, residuals=False, keyframes=clip.frame_count))
+    best = best or encode(clip, EncoderSettings(max_error_mm=bound, residuals=False, keyframes=clip.frame_count))
     return (clip.name, bound, clip.frame_count, refined.meta["keyframe_count"], refined.size,
             best.meta["keyframe_count"], best.size)
 
@@ -193,13 +193,13 @@ def speed():
     reps = -(-10_000 // src.frame_count)
     long = src.with_motion(np.tile(src.rotations, (reps, 1, 1))[:10_000], np.tile(src.translations, (reps, 1, 1))[:10_000])
     for clip in (src, long):
-        t = best_time(lambda: encode_clip(clip), 1)
+        t = best_time(lambda: encode(clip), 1)
         print(f"encode {clip.frame_count} frames x {clip.joint_count} joints at the default bound: {t:.2f} s, "
               f"{clip.frame_count / t:,.0f} frames/s ({clip.frame_count * clip.joint_count * 40 / t / 2**20:.1f} MiB/s "
               f"of ACL's 40-byte bone-frames)")
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "long.mch5"
-        write_archive(p, [encode_clip(long)])
+        write_archive(p, [encode(long)])
         with Archive(p) as a:
             name = a.names[0]
             a.decode(name)
@@ -226,10 +226,10 @@ def speed():
         # cold: one pose in each chunk, each the first touch of its chunk (decodes only its frames)
         for chunk in (64, 256):
             q = Path(d) / f"chunks{chunk}.mch5"
-            write_archive(q, [encode_clip(long, EncoderSettings(chunk_frames=chunk))])
+            write_archive(q, [encode(long, EncoderSettings(chunk_frames=chunk))])
             with Archive(q) as a:
                 name = a.names[0]
-                starts = np.array(a.decoder(name).starts_list + [long.frame_count])
+                starts = np.array(a.decoder(name).starts.tolist() + [long.frame_count])
                 picks = (starts[:-1] + rng.uniform(0, 1, starts.size - 1) * (np.diff(starts) - 1)) / long.fps
                 t0 = time.perf_counter()
                 for x in picks:

@@ -16,7 +16,7 @@ import zstandard
 from _common import DATA
 from mocodec.codec.encoder import EncoderSettings, chunk_streams, plan_encoding
 from mocodec.formats.load import load_clip
-from mocodec.formats.packing import _planes, zigzag
+from mocodec.codec.layout import planes, zigzag
 
 
 def layouts(ints_d2, ints_raw):
@@ -24,13 +24,13 @@ def layouts(ints_d2, ints_raw):
     col = np.ascontiguousarray(u.T)
     small = col < 255
     return {
-        "byte planes, column order, 2nd differences (mocodec)": _planes(ints_d2),
+        "byte planes, column order, 2nd differences (mocodec)": planes(ints_d2),
         "byte planes, frame order": b"".join(((np.ascontiguousarray(u).astype("<u4") >> (8 * i)) & 0xFF).astype(np.uint8).tobytes() for i in range(2)),
         "u8 with 255-escapes to u32, column order": np.where(small, col, 255).astype(np.uint8).tobytes() + col[~small].astype("<u4").tobytes(),
         "u16 little-endian, column order": col.astype("<u2").tobytes(),
         "u16 little-endian, frame order": np.ascontiguousarray(u).astype("<u2").tobytes(),
-        "byte planes, column order, 1st differences": _planes(np.diff(ints_raw, axis=0, prepend=0)),
-        "byte planes, column order, no differences": _planes(ints_raw),
+        "byte planes, column order, 1st differences": planes(np.diff(ints_raw, axis=0, prepend=0)),
+        "byte planes, column order, no differences": planes(ints_raw),
     }
 
 
@@ -49,7 +49,7 @@ def main():
             for name, data in layouts(ks, ints[start : start + length]).items():
                 t = totals.setdefault(name, {"hdm05": 0, "bandai": 0})
                 t[group] += len(zstandard.ZstdCompressor(level=9).compress(data))
-            data = _planes(ks)
+            data = planes(ks)
             for lvl, acc in levels.items():
                 t0 = time.perf_counter()
                 acc[0] += len(zstandard.ZstdCompressor(level=lvl).compress(data))

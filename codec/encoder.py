@@ -1,9 +1,10 @@
-"""The encoder's decisions: which tracks are coded, the lattice steps that meet the error bound,
-the keyframes and chunks; and the integer streams that result. No bytes are written here.
+"""The encoder: a clip to its bytes. First its decisions (`plan_encoding`): which tracks are
+coded, the lattice steps that meet the error bound, the keyframes and chunks, and the integer
+streams that result; then `encode` lays them out as frames (`layout`) and decodes them back.
 
 The bound is ACL's metric (`metrics.shell_errors`): virtual vertices ``shell`` along each joint's
-local axes, object space, every joint and frame. `encode` tightens until the decoded motion is
-within the bound everywhere; the container writes only what passed that check.
+local axes, object space, every joint and frame. The plan tightens until the decoded motion is
+within the bound everywhere; `encode` returns only bytes that decode to that motion.
 """
 
 from __future__ import annotations
@@ -14,15 +15,19 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import quat
+from .clip import Clip
+from .decoder import ClipDecoder, basis_matrix
 from .errors import InvalidParameterError
 from .keyframes import METHODS, select_keyframes
 from .kinematics import forward_kinematics
 from .lattice import Quantized, basis_for, chunk_of_frames, dequantize, quantize, splice
-from .metrics import ACL_SHELL_MM, matrix_columns, shell_from_world, shell_worst
+from .layout import FORMAT_VERSION, compress, pack_chunk, pack_meta, uncoded_rotations, uncoded_translations, zstd_level
+from .metrics import ACL_SHELL_MM, shell_from_world, shell_worst
 from .repair import repair
 from .streams import join, split
 
-__all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD"]
+__all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD",
+           "EncodedClip", "encode", "WRITER"]
 
 # The encoder's default keyframe selector: the best LRI-based one of issue 3's evaluation.
 DEFAULT_METHOD = "lri-greedy"
@@ -131,12 +136,6 @@ def chart_bases(rotations: np.ndarray, rot_joints: np.ndarray):
         stored[i] = bq
         mats[i] = basis_matrix(bq)
     return mats, stored
-
-
-def basis_matrix(q32: np.ndarray) -> np.ndarray:
-    """The chart basis of a stored float32 quaternion (normalised in float64), ``(3, 3)``."""
-    q = np.asarray(q32, dtype=np.float64)
-    return matrix_columns(q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]))
 
 
 def _coded_tracks(clip, tol: float, lever: np.ndarray):
@@ -592,3 +591,88 @@ def _entropy_bytes(plan: Plan) -> float:
                 p = counts / counts.sum()
                 total += float(-(counts * np.log2(p)).sum()) / 8.0
     return total
+
+
+# -- the clip as bytes ------------------------------------------------------------------------------
+
+WRITER = "mocodec 0.1.0"
+RANK_LEVEL = 3  # zstd level for ranking keyframe layouts (docs/performance.md)
+
+
+@dataclass
+class EncodedClip:
+    """One encoded clip: its frames (the metadata frame, then one per chunk, each a zstd frame)
+    and what was measured; any container can store it (`formats.container.write_archive`)."""
+
+    name: str
+    frames: list[bytes]
+    first_frames: list[int]  # per frame: 0 for the metadata, then each chunk's first frame
+    config: dict  # the settings, writer and format version
+    meta: dict  # the metadata frame's fields (SPEC 4)
+    raw_bytes: int  # 7 float32 per joint per frame: the raw basis
+
+    @property
+    def size(self) -> int:
+        return sum(len(f) for f in self.frames)
+
+
+def _plan_size(plan: Plan) -> int:
+    frames = int(plan.lattice.rot_ints.shape[0])
+    return sum(len(compress(pack_chunk(L, k, ref, ks, rs), RANK_LEVEL)) for _, L, k, ref, ks, rs in chunk_streams(plan, frames))
+
+
+def _meta(clip: Clip, plan: Plan) -> dict:
+    lat = plan.lattice
+    return {
+        "name": clip.name,
+        "frame_count": clip.frame_count,
+        "frame_time": clip.frame_time,
+        "unit": {"name": clip.unit.name, "metres": clip.unit.metres, "guessed": clip.unit_guessed},
+        "skeleton": clip.skeleton.to_dict(),
+        "rotation_joints": lat.rot_joints.tolist(),
+        "rotation_steps": lat.rot_steps.tolist(),
+        "translation_joints": lat.tr_joints.tolist(),
+        "translation_steps": lat.tr_steps.tolist(),
+        # constants only for the tracks not coded; translations of joints without position
+        # channels are the skeleton's offsets
+        "constant_rotations": plan.const_rotations[uncoded_rotations(clip.skeleton, lat.rot_joints)].tolist(),
+        "constant_translations": plan.const_translations[uncoded_translations(clip.skeleton, lat.tr_joints)].tolist(),
+        "chunk_starts": plan.chunk_starts.tolist(),
+        # chart bases: positions in rotation_joints, and their float32 quaternions
+        "basis_joints": sorted(int(i) for i in plan.bases),
+        "basis_quaternions": [plan.bases[i].astype(np.float64).tolist() for i in sorted(plan.bases)],
+        "residuals": plan.residuals,
+        "keyframe_count": int(plan.keys.size),
+        "max_error_mm": plan.max_error_mm,
+        "worst_joint": clip.skeleton.names[plan.worst_joint],
+        "worst_frame": plan.worst_frame,
+    }
+
+
+def encode(clip: Clip, settings: EncoderSettings | None = None, source: dict | None = None) -> EncodedClip:
+    """Encode a clip under ``settings``: plan, metadata frame, chunk frames. The bytes are
+    decoded by `decoder.ClipDecoder` and checked before they are returned, so nothing that
+    breaks the bound ever leaves the encoder. ``source``: informative, the file it came from."""
+    settings = settings or EncoderSettings()
+    if not isinstance(clip, Clip):
+        raise InvalidParameterError(f"encode needs a Clip, got {type(clip).__name__}")
+    plan = plan_encoding(clip, settings, size_of=_plan_size)
+    meta = _meta(clip, plan)
+    if source:
+        meta["source"] = source
+    level = zstd_level(settings.effort)
+    frames = [compress(pack_meta(meta), level)]
+    firsts = [0]
+    for start, L, k, ref, ks, rs in chunk_streams(plan, clip.frame_count):
+        frames.append(compress(pack_chunk(L, k, ref, ks, rs), level))
+        firsts.append(start)
+    config = {"settings": settings.to_dict(), "writer": WRITER, "format_version": FORMAT_VERSION}
+    enc = EncodedClip(clip.name, frames, firsts, config, meta, raw_bytes=clip.frame_count * clip.joint_count * 7 * 4)
+    # decode what is about to be returned: it must be the motion whose error the plan measured
+    # on every joint and frame (and found within the bound)
+    back = ClipDecoder(frames[0], what="(encoder check)").decode(frames[1:])
+    rot, tr = plan.decoded
+    same_rot = np.abs(np.abs(np.einsum("tjk,tjk->tj", back.rotations, rot)) - 1.0).max() <= 1e-12
+    if not same_rot or np.abs(back.translations - tr).max() > 1e-9 * max(1.0, np.abs(tr).max()):
+        raise AssertionError("internal: the encoded bytes do not decode to the checked motion")  # never returned
+    return enc

@@ -33,7 +33,7 @@ from . import quat
 from .errors import InvalidParameterError
 from .kinematics import world_positions
 from .lri import lri_features
-from .metrics import _world_points
+from .metrics import world_points
 from .spline import hermite, interpolate_keys
 
 __all__ = ["select_keyframes", "insertion_order", "METHODS", "GREEDY_METHODS", "pca_reduce", "paper_pick"]
@@ -243,13 +243,13 @@ def _feature_error(reduced: np.ndarray):
 def _pose_error_fn(clip):
     """Per-frame worst world position error (mm) of the spline through ``keys``, at ``query``."""
     sk = clip.skeleton
-    truth = _world_points(sk, clip.rotations, clip.translations)
+    truth = world_points(sk, clip.rotations, clip.translations)
     mm = clip.unit.mm
 
     def error(keys, query):
         rot = quat.normalize(interpolate_keys(keys, clip.rotations[keys], query))
         tr = interpolate_keys(keys, clip.translations[keys], query)
-        pts = _world_points(sk, rot, tr)
+        pts = world_points(sk, rot, tr)
         return np.linalg.norm(pts - truth[query], axis=-1).max(axis=1) * mm
 
     return error
@@ -278,7 +278,7 @@ def _optimal(clip, count: int, details: dict) -> np.ndarray:
     """
     sk = clip.skeleton
     frames = clip.frame_count
-    truth = _world_points(sk, clip.rotations, clip.translations)
+    truth = world_points(sk, clip.rotations, clip.translations)
     mm = clip.unit.mm
     cache: dict[tuple[int, int], float] = {}
 
@@ -297,7 +297,7 @@ def _optimal(clip, count: int, details: dict) -> np.ndarray:
                                      (clip.rotations[b] - clip.rotations[i]) / (b - i), float(h), s))
         tr = hermite(clip.translations[i], (clip.translations[j] - clip.translations[a]) / (j - a), clip.translations[j],
                      (clip.translations[b] - clip.translations[i]) / (b - i), float(h), s)
-        pts = _world_points(sk, rot, tr)
+        pts = world_points(sk, rot, tr)
         value = float(np.linalg.norm(pts - truth[i + 1 : j], axis=-1).max()) * mm
         cache[(i, j)] = value
         return value

@@ -47,7 +47,7 @@ class PoseError:
         }
 
 
-def _world_points(skeleton: Skeleton, rotations, translations) -> np.ndarray:
+def world_points(skeleton: Skeleton, rotations, translations) -> np.ndarray:
     wr, wp = forward_kinematics(skeleton, rotations, translations)
     if skeleton.end_site_parents.size == 0:
         return wp
@@ -64,8 +64,8 @@ def pose_error(clip, rotations: np.ndarray, translations: np.ndarray) -> PoseErr
     """Errors of motion ``rotations (T, J, 4)``, ``translations (T, J, 3)`` against ``clip``."""
     sk = clip.skeleton
     mm = clip.unit.mm
-    a = _world_points(sk, clip.rotations, clip.translations)
-    b = _world_points(sk, rotations, translations)
+    a = world_points(sk, clip.rotations, clip.translations)
+    b = world_points(sk, rotations, translations)
     dist = np.linalg.norm(a - b, axis=-1) * mm  # (T, V)
     rel = quat.mul(quat.conj(clip.rotations), rotations)
     rot_err = np.degrees(quat.angle(rel))

@@ -9,11 +9,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from mocodec.codec.clip import Clip
-from mocodec.codec.encoder import EncoderSettings
+from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.codec.errors import FormatError, InputNotFoundError, InvalidClipError, InvalidParameterError
 from mocodec.codec.metrics import shell_errors
 from mocodec.codec.skeleton import Skeleton
-from mocodec.formats.container import Archive, encode_clip, write_archive
+from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 from mocodec.tools.cli import main
 
@@ -26,7 +26,7 @@ def shell_mm(a, b, shell_mm=30.0):
 
 def roundtrip(clip, settings, tmp_path, name="c.mch5"):
     path = tmp_path / name
-    write_archive(path, [encode_clip(clip, settings)])
+    write_archive(path, [encode(clip, settings)])
     with Archive(path) as a:
         return a.decode(a.names[0]), path
 
@@ -45,13 +45,13 @@ def test_default_bound_holds_on_every_joint_and_frame(row, tmp_path):
 @pytest.mark.parametrize("path", ["hdm05/amc/HDM_bd_kickLFront1Reps_001_120.amc", "bandai_namco/dataset-1_run_happy_001.bvh"])
 def test_other_bounds_hold_and_looser_is_smaller(data_dir, tmp_path, bound, path):
     clip = load_clip(data_dir / path)
-    enc = encode_clip(clip, EncoderSettings(max_error_mm=bound))
+    enc = encode(clip, EncoderSettings(max_error_mm=bound))
     write_archive(tmp_path / "a.mch5", [enc])
     with Archive(tmp_path / "a.mch5") as a:
         back = a.decode(a.names[0])
     assert shell_mm(clip, back).max() <= bound
     if bound > 0.01:
-        tighter = encode_clip(clip, EncoderSettings(max_error_mm=bound / 10))
+        tighter = encode(clip, EncoderSettings(max_error_mm=bound / 10))
         assert enc.size < tighter.size
 
 
@@ -70,29 +70,29 @@ def test_keyframes_only_refines_where_the_selector_alone_fails(data_dir, tmp_pat
     wherever the decoded motion breaks the bound. It holds the bound with fewer keys than the
     selector needs alone: on the walk below, 496 of 517 keys at 5 mm."""
     clip = load_clip(data_dir / "cmu_asfamc/usc_csci520_starter/07_05-walk.amc")
-    enc = encode_clip(clip, EncoderSettings(max_error_mm=5.0, residuals=False))
+    enc = encode(clip, EncoderSettings(max_error_mm=5.0, residuals=False))
     count = enc.meta["keyframe_count"]
     assert enc.meta["max_error_mm"] <= 5.0 and count < 0.8 * clip.frame_count
     with pytest.raises(InvalidParameterError, match="cannot meet the bound"):  # the selector's own keys, as many
-        encode_clip(clip, EncoderSettings(max_error_mm=5.0, residuals=False, keyframes=count))
+        encode(clip, EncoderSettings(max_error_mm=5.0, residuals=False, keyframes=count))
 
 
 def test_at_loose_bounds_the_encoder_keeps_keyframes_only_when_smaller(data_dir, tmp_path):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
-    auto = encode_clip(clip, EncoderSettings(max_error_mm=10.0))
-    keys_only = encode_clip(clip, EncoderSettings(max_error_mm=10.0, residuals=False))
+    auto = encode(clip, EncoderSettings(max_error_mm=10.0))
+    keys_only = encode(clip, EncoderSettings(max_error_mm=10.0, residuals=False))
     assert auto.meta["residuals"] is False and auto.size == keys_only.size
     back, _ = roundtrip(clip, EncoderSettings(max_error_mm=10.0), tmp_path)
     assert shell_mm(clip, back).max() <= 10.0
-    assert encode_clip(clip, EncoderSettings()).meta["residuals"] is True  # 0.1 mm: not even tried
+    assert encode(clip, EncoderSettings()).meta["residuals"] is True  # 0.1 mm: not even tried
 
 
 def test_high_effort_is_no_larger_and_keeps_the_bound(data_dir, tmp_path):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
-    base = encode_clip(clip, EncoderSettings())
+    base = encode(clip, EncoderSettings())
     back, _ = roundtrip(clip, EncoderSettings(effort="high"), tmp_path)
     assert shell_mm(clip, back).max() <= 0.1
-    assert encode_clip(clip, EncoderSettings(effort="high")).size <= base.size * 1.01
+    assert encode(clip, EncoderSettings(effort="high")).size <= base.size * 1.01
     with pytest.raises(InvalidParameterError, match="effort"):
         EncoderSettings(effort="max")
 
@@ -160,7 +160,7 @@ def test_poses_read_a_clips_stored_bytes_once_within_a_budget(data_dir, tmp_path
 
 def test_constant_tracks_are_stored_once(data_dir):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
-    enc = encode_clip(clip)
+    enc = encode(clip)
     meta = enc.meta
     # Bandai has position channels on all 22 joints, nearly all constant
     assert len(meta["translation_joints"]) <= 2
@@ -217,7 +217,7 @@ def test_bad_settings_and_clips():
     with pytest.raises(InvalidParameterError):
         EncoderSettings(keyframes=1)
     with pytest.raises(InvalidParameterError):
-        encode_clip("not a clip")
+        encode("not a clip")
     clip = _tiny(5)
     rot = clip.rotations.copy()
     rot[2, 1, 0] = np.nan
@@ -229,7 +229,7 @@ def test_bad_settings_and_clips():
 
 def test_container_overhead_is_small(data_dir, tmp_path):
     clip = load_clip(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc")  # 301 frames
-    enc = encode_clip(clip)
+    enc = encode(clip)
     write_archive(tmp_path / "a.mch5", [enc])
     size = os.path.getsize(tmp_path / "a.mch5")
     assert (size - enc.size) / size <= 0.10
@@ -239,7 +239,7 @@ def test_an_archive_has_the_same_hdf5_objects_for_any_number_of_clips(data_dir, 
     import h5py
 
     files = sorted((data_dir / "hdm05/amc").glob("*.amc"))[:6]
-    encoded = [encode_clip(load_clip(f).frames(0, 40)) for f in files]
+    encoded = [encode(load_clip(f).frames(0, 40)) for f in files]
 
     def objects(path):
         with h5py.File(path, "r") as f:
@@ -259,7 +259,7 @@ def test_the_hdf5_layout_of_frames_does_not_change_what_decodes(data_dir, tmp_pa
 
     from mocodec.formats import container
 
-    enc = encode_clip(load_clip(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc"))
+    enc = encode(load_clip(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc"))
     write_archive(tmp_path / "compact.mch5", [enc])
     monkeypatch.setattr(container, "COMPACT_MAX", 0)
     write_archive(tmp_path / "contiguous.mch5", [enc])
@@ -277,7 +277,7 @@ def test_the_hdf5_layout_of_frames_does_not_change_what_decodes(data_dir, tmp_pa
 def test_a_bound_too_fine_to_store_is_a_clear_error(data_dir):
     clip = load_clip(data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc")
     with pytest.raises(InvalidParameterError, match="too fine for this clip.*use a bound at least"):
-        encode_clip(clip, EncoderSettings(max_error_mm=1e-6))
+        encode(clip, EncoderSettings(max_error_mm=1e-6))
 
 
 @pytest.mark.parametrize("chunk_frames", [256, 10**9])
@@ -304,7 +304,7 @@ def test_an_archive_stores_a_shared_skeleton_once(data_dir, tmp_path):
     names = ("HDM_bd_depositFloorR_001_120.amc", "HDM_bd_squat1Reps_001_120.amc")
     clips = [load_clip(data_dir / "hdm05/amc" / n) for n in names]
     other = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
-    encoded = [encode_clip(c) for c in (*clips, other)]
+    encoded = [encode(c) for c in (*clips, other)]
     write_archive(tmp_path / "shared.mch5", encoded)
     for i, enc in enumerate(encoded):
         write_archive(tmp_path / f"alone{i}.mch5", [enc])
@@ -326,7 +326,7 @@ def test_an_archive_stores_a_shared_skeleton_once(data_dir, tmp_path):
 
 def test_many_clips_share_a_zstd_dictionary(data_dir, tmp_path):
     files = sorted((data_dir / "bandai_namco").glob("*.bvh"))[:8]
-    encoded = [encode_clip(load_clip(f)) for f in files]
+    encoded = [encode(load_clip(f)) for f in files]
     write_archive(tmp_path / "auto.mch5", encoded)  # 8 clips: a dictionary, when it pays
     write_archive(tmp_path / "plain.mch5", encoded, dictionary=False)
     assert os.path.getsize(tmp_path / "auto.mch5") < 0.99 * os.path.getsize(tmp_path / "plain.mch5")

@@ -8,7 +8,7 @@ from mocodec.codec import encoder as E
 from mocodec.codec.kinematics import forward_kinematics
 from mocodec.codec.lattice import Quantized, quantize, splice
 from mocodec.codec.repair import exact_errors, repair
-from mocodec.formats.container import encode_clip
+from mocodec.codec.encoder import encode
 from mocodec.formats.load import load_clip
 
 
@@ -85,8 +85,8 @@ def test_repair_gives_up_on_a_lattice_far_too_coarse(hdm):
 
 
 def test_the_encoder_writes_fewer_bytes_with_mended_lattices(hdm, monkeypatch):
-    mended = encode_clip(hdm)
+    mended = encode(hdm)
     assert mended.meta["max_error_mm"] <= 0.1
     monkeypatch.setattr(E, "_bolder", lambda *a, **k: None)  # as if nothing could be mended: the plain search
-    plain = encode_clip(hdm)
+    plain = encode(hdm)
     assert mended.size < 0.97 * plain.size and plain.meta["max_error_mm"] <= 0.1

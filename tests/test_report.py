@@ -13,7 +13,7 @@ from mocodec.tools.cli import main
 def test_rows_on_a_real_clip(data_dir):
     path = data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc"
     grid = report.settings_grid([0.1, 1.0], [None], ["lri-greedy"])
-    res = report.measure_clip((path, {}, grid, report._acl_table(data_dir.parent / "anchors")))
+    res = report.measure_clip((path, {}, grid, report.acl_table(data_dir.parent / "anchors")))
     rows = res["rows"]
     assert len(rows) == 2
     for r in rows:

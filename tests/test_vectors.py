@@ -114,10 +114,11 @@ def test_files_use_only_hdf5_1_10_structures(tmp_path):
     """SPEC.md promises readers with libhdf5 1.10: the writer pins its format bounds to 1.10, so
     a newer libhdf5 cannot slip in a superblock (or object) version that 1.10 does not read."""
     from mocodec.formats.bvh import read_bvh as load
-    from mocodec.formats.container import encode_clip, write_archive
+    from mocodec.codec.encoder import encode
+    from mocodec.formats.container import write_archive
 
     out = tmp_path / "fresh.mch5"
-    write_archive(out, [encode_clip(load(VECTORS / "valid" / "run30.bvh"))])
+    write_archive(out, [encode(load(VECTORS / "valid" / "run30.bvh"))])
     for path in [out, *VALID]:
         head = path.read_bytes()[:9]
         assert head[:8] == b"\x89HDF\r\n\x1a\n" and head[8] <= 3  # superblock version 3 is 1.10's

@@ -15,28 +15,13 @@ import traceback
 from pathlib import Path
 
 from ..codec.errors import MocodecError
-from ..formats.load import load_clip
-from . import codec_cmd, keyframes_cmd, report
 from ..codec.markers import Markers
-from ..formats.load import load_motion
+from ..formats.load import load_clip, load_motion
+from . import codec_cmd, keyframes_cmd, report
 from .info import clip_info, format_clip_info, format_markers_info, markers_info
+from .inputs import add_input_options
 
 __all__ = ["main", "build_parser"]
-
-
-def add_input_options(p: argparse.ArgumentParser) -> None:
-    """Options every command that reads mocap files takes."""
-    p.add_argument("--asf", metavar="SKELETON.asf", default=None,
-                   help="AMC input: the ASF skeleton file (default: the one .asf beside the AMC, or the best-named one nearby)")
-    p.add_argument("--fps", type=float, default=None, metavar="HZ",
-                   help="AMC input: frames per second, which AMC files do not store (default: 120, as CMU and HDM05)")
-    p.add_argument("--units", choices=["m", "cm", "mm", "inch", "acclaim"], default=None,
-                   help="BVH input: length unit of the file's numbers (default: guessed from the skeleton's height, "
-                        "which is 1.2-2.2 m for a person; 'acclaim' is inch/0.45 = 0.0564 m, as CMU files use)")
-
-
-def read_input(args, path):
-    return load_clip(path, asf=args.asf, fps=args.fps, units=args.units)
 
 
 def cmd_info(args) -> int:
@@ -70,7 +55,8 @@ def cmd_demo(args) -> int:
     import tempfile
 
     from ..formats.bvh import write_bvh
-    from ..formats.container import Archive, encode_clip, write_archive
+    from ..codec.encoder import encode
+    from ..formats.container import Archive, write_archive
 
     path = example_path()
     print(f"example clip: {path.name} (CMU mocap database, subject 09 trial 06; bundled with mocodec)")
@@ -80,14 +66,14 @@ def cmd_demo(args) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     # the main job: encode at the default bound, decode, write both
     mch5 = out_dir / "09_06-run.mch5"
-    write_archive(mch5, [encode_clip(clip)])
+    write_archive(mch5, [encode(clip)])
     with Archive(mch5) as arc:
         write_bvh(arc.decode(arc.names[0]), out_dir / "09_06-run.decoded.bvh")
     print(f"\nwrote {mch5} ({mch5.stat().st_size:,} bytes) and {out_dir / '09_06-run.decoded.bvh'}")
     # and what it costs: one report row at the default bound, the curve over four bounds
     bounds = [0.01, 0.1, 1.0, 10.0]
     grid = report.settings_grid(bounds, [None], [report.DEFAULT_METHOD])
-    rows = report.measure_clip((path, {}, grid, report._acl_table(report.find_anchors())))["rows"]
+    rows = report.measure_clip((path, {}, grid, report.acl_table(report.find_anchors())))["rows"]
     print("\n" + report.format_rows([r for r in rows if r["max_error_mm"] == 0.1]))
     try:
         plot = out_dir / "rate_distortion.png"
@@ -112,9 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_input_options(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text (one object per file)")
     p.set_defaults(run=cmd_info)
-    keyframes_cmd.add_parsers(sub, add_input_options)
-    codec_cmd.add_parsers(sub, add_input_options)
-    report.add_parser(sub, add_input_options)
+    keyframes_cmd.add_parsers(sub)
+    codec_cmd.add_parsers(sub)
+    report.add_parser(sub)
     p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",
                        description="Run the main job on the example clip bundled with mocodec (CMU 09_06, a run).")
     p.add_argument("--out", metavar="DIR", default=None, help="where to write the results (default: a new temporary folder)")

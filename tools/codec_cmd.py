@@ -10,13 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
+from ..codec.encoder import DEFAULT_METHOD, EncoderSettings, encode
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
 from ..formats.atomic import refuse_overwrite_input
 from ..formats.bvh import write_bvh
-from ..formats.container import SUFFIX, Archive, encode_clip, write_archive
+from ..formats.container import SUFFIX, Archive, write_archive
 from ..formats.load import find_mocap_files
+from .inputs import add_input_options, read_input
 from .parallel import ProgressBar
 
 __all__ = ["parse_length_mm", "add_parsers", "is_container", "container_info", "format_container_info"]
@@ -78,8 +79,6 @@ def encode_row(clip, enc, seconds: float, source_bytes: int | None) -> dict:
 
 
 def cmd_encode(args) -> int:
-    from .cli import read_input
-
     *given, out = args.paths
     if not given:
         raise InvalidParameterError("give at least one input file and then the output file")
@@ -98,7 +97,7 @@ def cmd_encode(args) -> int:
         try:
             clip = read_input(args, path)
             t = time.perf_counter()
-            enc = encode_clip(clip, settings, source={"file": Path(path).name, "bytes": Path(path).stat().st_size})
+            enc = encode(clip, settings, source={"file": Path(path).name, "bytes": Path(path).stat().st_size})
         except MocodecError as e:
             message = str(e) if str(path) in str(e) else f"{path}: {e}"  # every message names its file
             if not args.skip_bad:
@@ -232,7 +231,7 @@ def format_container_info(info: dict) -> str:
     return "\n".join(lines)
 
 
-def add_parsers(sub, add_input_options) -> None:
+def add_parsers(sub) -> None:
     p = sub.add_parser("encode", help="compress mocap files into a .mch5 file under an error bound",
                        description="Compress BVH or ASF/AMC clips into one .mch5 file. Every joint of every frame "
                                    "is guaranteed within the error bound (ACL's metric: virtual vertices 3 cm "

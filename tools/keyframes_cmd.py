@@ -11,10 +11,11 @@ import numpy as np
 
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS, select_keyframes
-from ..codec.metrics import _world_points, pose_error
+from ..codec.metrics import pose_error, world_points
 from ..codec.spline import reconstruct
 from ..formats.atomic import atomic_writer
 from ..formats.load import find_mocap_files, load_clip
+from .inputs import add_input_options, read_input
 from .parallel import run_tasks
 
 __all__ = ["keyframe_count", "evaluate", "cmd_keyframes", "cmd_keyframes_eval", "EVAL_COUNTS"]
@@ -62,15 +63,13 @@ def evaluate(clip, count: int, method: str) -> dict:
 
 
 def cmd_keyframes(args) -> int:
-    from .cli import read_input
-
     clip = read_input(args, args.file)
     count = keyframe_count(clip.frame_count, args.count, args.ratio)
     row, err = evaluate(clip, count, args.method)
     if args.png:
         from .plots import keyframe_figure, save_figure
 
-        points = _world_points(clip.skeleton, clip.rotations, clip.translations)
+        points = world_points(clip.skeleton, clip.rotations, clip.translations)
         title = f"{clip.name}: {row['count']} keyframes ({args.method}), max {err.max_mm:.1f} mm"
         save_figure(keyframe_figure(clip, points, np.array(row["keyframes"]), err.per_frame_mm, title), args.png)
     if args.json:
@@ -197,7 +196,7 @@ def _eval_plot(summary, methods, path) -> None:
     save_figure(fig, path)
 
 
-def add_parsers(sub, add_input_options) -> None:
+def add_parsers(sub) -> None:
     p = sub.add_parser("keyframes", help="choose keyframes and measure the motion rebuilt from them alone",
                        description="Choose keyframes of a clip, rebuild the motion from them alone with mocodec's "
                                    "spline, and print the frames and the error.")

@@ -22,17 +22,18 @@ from pathlib import Path
 import numpy as np
 import zstandard
 
-from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
+from ..codec.encoder import DEFAULT_METHOD, EncoderSettings, encode
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
-from ..codec.metrics import _world_points, shell_errors
+from ..codec.metrics import shell_errors, world_points
 from ..codec import quat
 from ..formats.atomic import atomic_writer
-from ..formats.container import Archive, encode_clip, write_archive
+from ..formats.container import Archive, write_archive
 from ..formats.load import find_mocap_files, load_clip
+from .inputs import add_input_options
 from .parallel import run_tasks
 
-__all__ = ["measure_clip", "report_rows", "format_rows", "plot_report", "add_parser", "find_anchors"]
+__all__ = ["measure_clip", "report_rows", "format_rows", "plot_report", "add_parser", "find_anchors", "acl_table"]
 
 SUMMARY = ["clip", "max_error_mm", "method", "keyframe_ratio", "bytes", "ratio", "ratio_vs_xz", "acl_bytes",
            "shell_max_mm", "shell_over_fraction", "max_mm", "rms_mm", "max_velocity_mm_s", "encode_s", "decode_s"]
@@ -55,7 +56,7 @@ def find_anchors(start: Path | None = None) -> Path | None:
     return None
 
 
-def _acl_table(anchors: Path | None) -> dict:
+def acl_table(anchors: Path | None) -> dict:
     """ACL's rows by clip name: {name: {precision_mm: (bytes, max_error_mm)}}."""
     out: dict = {}
     if anchors is None:
@@ -89,8 +90,8 @@ def _source_bytes(path: Path, clip) -> bytes:
 
 
 def _velocity_error(clip, back) -> tuple[float, float]:
-    a = _world_points(clip.skeleton, clip.rotations, clip.translations)
-    b = _world_points(back.skeleton, back.rotations, back.translations)
+    a = world_points(clip.skeleton, clip.rotations, clip.translations)
+    b = world_points(back.skeleton, back.rotations, back.translations)
     if clip.frame_count < 2:
         return 0.0, 0.0
     dv = np.linalg.norm(np.diff(a - b, axis=0), axis=-1) * clip.fps * clip.unit.mm
@@ -120,7 +121,7 @@ def measure_clip(task) -> dict:
             settings = EncoderSettings(**s)
             t = time.perf_counter()
             try:
-                enc = encode_clip(clip, settings)
+                enc = encode(clip, settings)
             except MocodecError as e:  # e.g. too few keyframes for the bound without residuals
                 failed.append(f"{settings.max_error_mm:g} mm, {settings.method}, keyframe ratio {settings.keyframe_ratio}: {e}")
                 continue
@@ -131,8 +132,8 @@ def measure_clip(task) -> dict:
             with Archive(out) as arc:
                 back = arc.decode(arc.names[0])
             decode_s = time.perf_counter() - t
-            a = _world_points(clip.skeleton, clip.rotations, clip.translations)
-            b = _world_points(back.skeleton, back.rotations, back.translations)
+            a = world_points(clip.skeleton, clip.rotations, clip.translations)
+            b = world_points(back.skeleton, back.rotations, back.translations)
             dist = np.linalg.norm(a - b, axis=-1) * clip.unit.mm
             shell = shell_errors(clip.skeleton, clip.rotations, clip.translations, back.rotations, back.translations,
                                  settings.shell_mm / clip.unit.mm) * clip.unit.mm
@@ -174,7 +175,7 @@ def report_rows(paths, settings_list, opts=None, jobs=None, progress=None, ancho
     files = find_mocap_files(paths)
     if not files:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, paths)))
-    acl = _acl_table(anchors if anchors is not None else find_anchors())
+    acl = acl_table(anchors if anchors is not None else find_anchors())
     tasks = [(f, opts or {}, settings_list, acl) for f in files]
     results, interrupted = run_tasks(measure_clip, tasks, jobs=jobs, desc="report", progress=progress)
     rows, skipped = [], []
@@ -256,7 +257,7 @@ def plot_report(rows, path, anchors=None) -> None:
         label = f"mocodec ({m}" + (f", keys {kr:g}" if kr else "") + ")"
         ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=label)
     # ACL: its precision sweep over the same clips, where known
-    acl = _acl_table(anchors if anchors is not None else find_anchors())
+    acl = acl_table(anchors if anchors is not None else find_anchors())
     names = {r["clip"]: r for r in rows}
     pts = []
     for prec in sorted({p for v in acl.values() for p in v}):
@@ -336,7 +337,7 @@ def cmd_report(args) -> int:
     return 130 if interrupted else 0
 
 
-def add_parser(sub, add_input_options) -> None:
+def add_parser(sub) -> None:
     p = sub.add_parser("report", help="error against compression ratio, with baselines, for files or folders of clips",
                        description="For every clip and setting: encode, decode and measure size (against raw float32, "
                                    "ACL's basis, the source file, and the source under gzip -9, xz -9 and zstd -19), "

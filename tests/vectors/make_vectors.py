@@ -17,9 +17,9 @@ import h5py
 import numpy as np
 import zstandard
 
-from mocodec.codec.encoder import EncoderSettings
+from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.formats.bvh import read_bvh, write_bvh
-from mocodec.formats.container import Archive, encode_clip, write_archive
+from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 
 HERE = Path(__file__).resolve().parent
@@ -34,7 +34,7 @@ def source(clip, frames, path) -> object:
 
 
 def valid(name, clips_settings, dictionary=None):
-    encoded = [encode_clip(c, s) for c, s in clips_settings]
+    encoded = [encode(c, s) for c, s in clips_settings]
     out = VALID / f"{name}.mch5"
     write_archive(out, encoded, dictionary=dictionary)
     expected = {}

@@ -1,0 +1,258 @@
+"""The codec's bytes, both directions: zstd frames, the metadata frame (SPEC.md section 4) and
+the chunk payload (section 5). `encoder` writes them, `decoder` reads them; a container (HDF5,
+a message, a buffer) only stores them.
+
+Layout of one chunk before zstd (all integers little-endian):
+
+    u32 length L, u32 key count K, u32 residual count N, u32 columns C, u32 refs A
+    key gaps                planes of (K - 1) x 1: chunk-relative k_i - k_{i-1}
+    reference integers      planes of 1 x A
+    key-stream values       planes of K x C (below)
+    residual values         planes of N x C (absent when N = 0)
+
+"Planes": the values are zigzagged (0, -1, 1, -2, ... -> 0, 1, 2, 3, ...), laid out column by
+column (all of column 0 in time order, then column 1, ...), and split into byte planes: one byte
+``W`` (1-4, the bytes the largest value needs), then the lowest byte of every value, then the
+next byte of every value, up to ``W`` planes. Measured on 35 dev clips (benchmarks/bench_layout.py,
+rerun after the bolder lattices): byte planes beat u8-with-escapes by 9 % on Bandai and tie on HDM05;
+column order beats frame order by 6-20 %; second differences beat first differences by 8-35 %.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import struct
+import threading
+
+import numpy as np
+import zstandard
+
+from .errors import CorruptDataError, FormatError
+
+__all__ = ["FORMAT_VERSION", "ZSTD_LEVEL", "ZSTD_LEVEL_HIGH", "zstd_level", "compress", "decompress",
+           "dictionary_decompressor", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
+           "pack_chunk", "unpack_chunk", "planes", "zigzag", "unzigzag"]
+
+FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
+
+# -- zstd frames (SPEC 3) -------------------------------------------------------------------------
+
+# Level 15 writes Bandai's frames 1.3 % smaller than level 9 (within 0.2 % of 19) but costs the
+# encoder 15 % of its speed and the decoder 5 %: it is part of effort "high". Ranking keyframe
+# layouts uses level 3 (docs/performance.md).
+ZSTD_LEVEL = 9
+ZSTD_LEVEL_HIGH = 15
+
+
+def zstd_level(effort: str | None) -> int:
+    """The zstd level of an encoder effort (`EncoderSettings.effort`)."""
+    return ZSTD_LEVEL_HIGH if effort == "high" else ZSTD_LEVEL
+
+
+# zstd contexts cost ~13 us to make, more than decompressing a chunk: one per thread and level
+_contexts = threading.local()
+
+
+def _compressor(level: int):
+    cs = _contexts.__dict__.setdefault("compressors", {})
+    if level not in cs:
+        cs[level] = zstandard.ZstdCompressor(level=level, write_checksum=False, write_dict_id=False)
+    return cs[level]
+
+
+def _decompressor():
+    d = _contexts.__dict__.get("decompressor")
+    if d is None:
+        d = _contexts.__dict__.setdefault("decompressor", zstandard.ZstdDecompressor())
+    return d
+
+
+def compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
+    """One zstd frame, without checksum or dictionary id (the container checksums frames)."""
+    return _compressor(level).compress(data)
+
+
+def decompress(frame: bytes, what: str, dctx=None) -> bytes:
+    """The content of one zstd frame; ``dctx`` a decompressor with a dictionary (SPEC 3.1)."""
+    try:
+        return (_decompressor() if dctx is None else dctx).decompress(frame)
+    except zstandard.ZstdError as e:
+        raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
+
+
+def dictionary_decompressor(content: bytes, what: str):
+    """A decompressor for frames compressed with the zstd dictionary ``content`` (SPEC 3.1)."""
+    try:
+        return zstandard.ZstdDecompressor(dict_data=zstandard.ZstdCompressionDict(content))
+    except zstandard.ZstdError as e:
+        raise CorruptDataError(f"{what} is not a zstd dictionary ({e})") from None
+
+
+# -- the metadata frame (SPEC 4) ------------------------------------------------------------------
+
+# Numeric arrays of the metadata, each stored the way that compresses smaller: as JSON numbers
+# (BVH offsets like 93.9241 print short) or as little-endian float64 after the JSON (ASF offsets
+# like 2.2839899999999999 take 8 bytes, not 19 characters). Both are exact.
+BINARY_ARRAYS = (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
+                 (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"),
+                 (None, "basis_quaternions"))
+_ARRAY_WIDTH = {"offsets": 3, "end_site_offsets": 3, "constant_rotations": 4, "constant_translations": 3,
+                "basis_quaternions": 4}
+# steps and bases are float32 values (the encoder picks them so), stored in 4 bytes
+_ARRAY_DTYPE = {"rotation_steps": "<f4", "translation_steps": "<f4", "basis_quaternions": "<f4"}
+
+
+def pack_meta(meta: dict) -> bytes:
+    """Metadata frame: u32 JSON length, JSON, then the arrays stored in binary, in BINARY_ARRAYS order."""
+    meta = copy.deepcopy(meta)
+    blobs = []
+    for outer, key in BINARY_ARRAYS:
+        holder = meta.get(outer, {}) if outer else meta
+        if key not in holder:  # a skeleton frame holds only the skeleton's arrays
+            continue
+        dtype = _ARRAY_DTYPE.get(key, "<f8")
+        arr = np.asarray(holder[key], dtype=np.float64)
+        if key in _ARRAY_WIDTH:
+            arr = arr.reshape(-1, _ARRAY_WIDTH[key])
+        if dtype == "<f4" and not np.array_equal(arr.astype("<f4").astype(np.float64), arr):
+            dtype = "<f8"  # not float32 values: keep them exact
+        arr = arr.astype(dtype)
+        text = json.dumps(arr.astype(np.float64).tolist(), separators=(",", ":")).encode()
+        if len(compress(text)) < len(compress(arr.tobytes())):  # whichever compresses smaller
+            holder[key] = arr.tolist()
+        else:
+            holder[key] = {"shape": list(arr.shape), "dtype": "f4" if dtype == "<f4" else "f8"}
+            blobs.append(arr.tobytes())
+    text = json.dumps(meta, separators=(",", ":")).encode()
+    return len(text).to_bytes(4, "little") + text + b"".join(blobs)
+
+
+def unpack_meta(data: bytes, what: str) -> dict:
+    """The JSON of a metadata frame with its binary arrays read back as lists (not checked:
+    `decoder.read_meta` checks the fields)."""
+    try:
+        n = int.from_bytes(data[:4], "little")
+        meta = json.loads(data[4 : 4 + n])
+        pos = 4 + n
+        for outer, key in BINARY_ARRAYS:
+            holder = meta.get(outer, {}) if outer else meta
+            if key not in holder or not isinstance(holder[key], dict):
+                continue  # absent (a skeleton frame, or a clip sharing its skeleton), or JSON numbers
+            shape = tuple(holder[key]["shape"])
+            dtype = {"f8": "<f8", "f4": "<f4"}[holder[key].get("dtype", "f8")]
+            count = int(np.prod(shape)) if shape else 1
+            arr = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape)
+            pos += arr.itemsize * count
+            holder[key] = arr.astype(np.float64).tolist()
+    except (ValueError, KeyError, TypeError) as e:
+        raise FormatError(f"{what}: malformed metadata ({e})") from None
+    if pos != len(data):
+        raise FormatError(f"{what}: metadata has bytes past its end")
+    return meta
+
+
+def uncoded_rotations(skeleton, coded) -> np.ndarray:
+    """Joints whose rotation is a stored constant (``constant_rotations``), in joint order."""
+    return np.setdiff1d(np.arange(skeleton.joint_count), coded)
+
+
+def uncoded_translations(skeleton, coded) -> np.ndarray:
+    """Joints with a position channel whose translation is a stored constant, in joint order."""
+    return np.setdiff1d(np.nonzero(skeleton.has_position)[0], coded)
+
+
+# -- the chunk payload (SPEC 5) -------------------------------------------------------------------
+
+_HEADER = struct.Struct("<5I")
+
+
+def zigzag(v: np.ndarray) -> np.ndarray:
+    v = v.astype(np.int64)
+    return ((v << 1) ^ (v >> 63)).astype(np.uint64)
+
+
+def unzigzag(u: np.ndarray) -> np.ndarray:
+    u = u.astype(np.uint64)
+    return ((u >> np.uint64(1)).astype(np.int64)) ^ (-(u & np.uint64(1)).astype(np.int64))
+
+
+def planes(values: np.ndarray) -> bytes:
+    """A block of integers ``(rows, cols)`` as planes (SPEC 5.1)."""
+    u = zigzag(np.ascontiguousarray(values.T).reshape(-1))  # column-major
+    top = int(u.max()) if u.size else 0
+    if top >= 2**32:
+        raise ValueError("lattice value out of range")
+    width = max(1, (top.bit_length() + 7) // 8)
+    u32 = u.astype("<u4")
+    parts = [((u32 >> (8 * i)) & 0xFF).astype(np.uint8).tobytes() for i in range(width)]
+    return bytes([width]) + b"".join(parts)
+
+
+def _read_planes(buf: memoryview, pos: int, rows: int, cols: int, take: int | None = None) -> tuple[np.ndarray, int]:
+    """The block ``(rows, cols)``, or only its first ``take`` rows (``(take, cols)``)."""
+    count = rows * cols
+    if pos >= len(buf):
+        raise CorruptDataError("chunk payload is shorter than its header says")
+    width = buf[pos]
+    pos += 1
+    if not 1 <= width <= 4:
+        raise CorruptDataError(f"chunk payload has an invalid plane width {width}")
+    if pos + width * count > len(buf):
+        raise CorruptDataError("chunk payload is shorter than its header says")
+    kind = np.int32 if width < 4 else np.int64  # holds the value unsigned; int32 halves the traffic
+    take = rows if take is None else min(take, rows)
+
+    def plane(at):
+        p = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at)
+        return (p if take == rows else p.reshape(cols, rows)[:, :take]).astype(kind)
+
+    u = plane(pos)
+    pos += count
+    for i in range(1, width):
+        u |= plane(pos) << (8 * i)
+        pos += count
+    signed = (u >> 1) ^ -(u & 1)  # zigzag inverse
+    return signed.reshape(cols, take).T, pos  # a view: the block is column-major
+
+
+def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.ndarray, resid: np.ndarray) -> bytes:
+    cols = key_stream.shape[1]
+    parts = [
+        _HEADER.pack(length, keys.size, resid.shape[0], cols, refs.size),
+        planes(np.diff(keys).reshape(-1, 1)),
+        planes(np.asarray(refs).reshape(1, -1)),
+        planes(key_stream),
+        planes(resid) if resid.shape[0] else b"",  # present whenever N > 0, even with no columns
+    ]
+    return b"".join(parts)
+
+
+def unpack_chunk(data: bytes, key_rows: int | None = None):
+    """(length, keys, refs (flat), key stream (K, C), residuals (N, C)); CorruptDataError on any
+    inconsistency. The streams are int32 when their values fit in 24 bits (always, on real
+    clips), else int64. ``key_rows``: when every frame is a key, decode only the key stream's
+    first ``key_rows`` rows (the frames up to a pose need nothing after them)."""
+    buf = memoryview(data)
+    if len(buf) < _HEADER.size:
+        raise CorruptDataError("chunk payload shorter than its header")
+    length, nkeys, nres, cols, nref = _HEADER.unpack_from(buf, 0)
+    if nkeys < 1 or nkeys > length or nres > length - nkeys or (nres not in (0, length - nkeys)):
+        raise CorruptDataError("chunk header counts are inconsistent")
+    pos = _HEADER.size
+    every = nkeys == length and 1 < nkeys and pos < len(buf) and buf[pos] == 1
+    if every and buf[pos + 1 : pos + nkeys] == b"\x02" * (nkeys - 1):  # every frame a key: gaps all zigzag(1)
+        keys, pos = np.arange(length, dtype=np.int64), pos + nkeys
+    else:
+        gaps, pos = _read_planes(buf, pos, nkeys - 1, 1)
+        keys = np.zeros(nkeys, dtype=np.int64)
+        np.cumsum(gaps[:, 0], out=keys[1:])
+        if (gaps <= 0).any() or keys[-1] != length - 1:
+            raise CorruptDataError("chunk keyframes are not increasing from its first to its last frame")
+    refs, pos = _read_planes(buf, pos, 1, nref)
+    refs = refs.reshape(-1)
+    ks, pos = _read_planes(buf, pos, nkeys, cols, key_rows if nkeys == length else None)
+    rs, pos = _read_planes(buf, pos, nres, cols) if nres else (np.zeros((0, cols), dtype=np.int64), pos)
+    if pos != len(buf):
+        raise CorruptDataError("chunk payload has bytes past its end")
+    return length, keys, refs, ks, rs
