@@ -31,7 +31,7 @@ import zstandard
 from .errors import CorruptDataError, FormatError
 
 __all__ = ["FORMAT_VERSION", "ZSTD_LEVEL", "ZSTD_LEVEL_HIGH", "zstd_level", "compress", "decompress",
-           "dictionary_decompressor", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
+           "dictionary_decompressor", "train_dictionary", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
            "pack_chunk", "unpack_chunk", "planes", "zigzag", "unzigzag"]
 
 FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
@@ -87,6 +87,44 @@ def dictionary_decompressor(content: bytes, what: str):
         return zstandard.ZstdDecompressor(dict_data=zstandard.ZstdCompressionDict(content))
     except zstandard.ZstdError as e:
         raise CorruptDataError(f"{what} is not a zstd dictionary ({e})") from None
+
+
+# -- a dictionary for many frames (SPEC 3.1) ------------------------------------------------------
+
+# An archive of many clips shares their byte statistics: a dictionary trained on its own frames
+# saves 6-9 % on HDM05 and Bandai archives, net of the dictionary (docs/performance.md).
+DICTIONARY_MIN_CLIPS = 8
+DICTIONARY_SIZES = (4096, 16384)
+_DICTIONARY_SAMPLE = 8 << 20  # train on at most this many bytes of frames, spread over the clips
+
+
+def train_dictionary(stored: list[list[bytes]], level: int, always: bool = False):
+    """``(dictionary content, frames recompressed with it)`` if that is smaller than the frames
+    as they are by 1 % or more (or ``always``, where training succeeds), else None. Training
+    and the choice of dictionary size see a sample of at most ~8 MiB of frames; then the frames
+    are recompressed once, a clip at a time."""
+    flat = [fr for frames in stored for fr in frames]
+    every = max(1, -(-sum(len(fr) for fr in flat) * 4 // _DICTIONARY_SAMPLE))  # ~4x raw to stored
+    picked = flat[::every]
+    samples = [decompress(fr, "a frame being written") for fr in picked]
+    best = None
+    for size in DICTIONARY_SIZES:
+        try:
+            d = zstandard.train_dictionary(size, samples, level=level)
+        except zstandard.ZstdError:  # too few or too small samples to train on
+            continue
+        c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
+        cost = sum(len(c.compress(x)) for x in samples) + len(compress(d.as_bytes())) / every
+        if best is None or cost < best[0]:
+            best = (cost, d, c)
+    if best is None:
+        return None
+    _, d, c = best
+    out = [[c.compress(decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
+    after = sum(len(fr) for frames in out for fr in frames) + len(compress(d.as_bytes()))
+    if after > 0.99 * sum(len(fr) for fr in flat) and not always:
+        return None
+    return d.as_bytes(), out
 
 
 # -- the metadata frame (SPEC 4) ------------------------------------------------------------------

@@ -26,13 +26,13 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-import zstandard
 
 from ..codec.clip import Clip
 from ..codec.decoder import ClipDecoder, read_skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
-from ..codec.layout import FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta, zstd_level
+from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
+                             train_dictionary, zstd_level)
 from .atomic import atomic_path
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "write_archive", "Archive", "SUFFIX"]
@@ -109,7 +109,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                 stored.append(frames)
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
             use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
-            trained = _train_dictionary(stored, max(levels), always=dictionary is True) if use else None
+            trained = train_dictionary(stored, max(levels), always=dictionary is True) if use else None
             if trained is not None:
                 content, stored = trained
                 _write_frame(f, "dictionary", compress(content))
@@ -181,42 +181,6 @@ def _read_frame(ds, where: str) -> bytes:
     if "crc32" not in ds.attrs:
         raise FormatError(f"{where} has no crc32")
     return _verified(ds[()].tobytes(), int(ds.attrs["crc32"]), where)
-
-
-# An archive of many clips shares their byte statistics: a dictionary trained on its own frames
-# saves 6-9 % on HDM05 and Bandai archives, net of the dictionary (docs/performance.md).
-DICTIONARY_MIN_CLIPS = 8
-DICTIONARY_SIZES = (4096, 16384)
-_DICTIONARY_SAMPLE = 8 << 20  # train on at most this many bytes of frames, spread over the clips
-
-
-def _train_dictionary(stored: list[list[bytes]], level: int, always: bool = False):
-    """``(dictionary content, frames recompressed with it)`` if that is smaller than the frames
-    as they are by 1 % or more (or ``always``, where training succeeds), else None. Training
-    and the choice of dictionary size see a sample of at most ~8 MiB of frames; then the frames
-    are recompressed once, a clip at a time."""
-    flat = [fr for frames in stored for fr in frames]
-    every = max(1, -(-sum(len(fr) for fr in flat) * 4 // _DICTIONARY_SAMPLE))  # ~4x raw to stored
-    picked = flat[::every]
-    samples = [decompress(fr, "a frame being written") for fr in picked]
-    best = None
-    for size in DICTIONARY_SIZES:
-        try:
-            d = zstandard.train_dictionary(size, samples, level=level)
-        except zstandard.ZstdError:  # too few or too small samples to train on
-            continue
-        c = zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
-        cost = sum(len(c.compress(x)) for x in samples) + len(compress(d.as_bytes())) / every
-        if best is None or cost < best[0]:
-            best = (cost, d, c)
-    if best is None:
-        return None
-    _, d, c = best
-    out = [[c.compress(decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
-    after = sum(len(fr) for frames in out for fr in frames) + len(compress(d.as_bytes()))
-    if after > 0.99 * sum(len(fr) for fr in flat) and not always:
-        return None
-    return d.as_bytes(), out
 
 
 # -- reading ------------------------------------------------------------------------------------
