@@ -1,0 +1,724 @@
+"""Engine keyframes: per joint and channel, the keys a game engine interpolates, chosen so that the
+motion the engine computes is within a bound at every source frame.
+
+An engine (three.js, Unity, Godot, ...) reads glTF's keyframe model: per channel a list of key
+times and values, interpolated LINEAR (slerp for rotations, lerp for translations) or CUBICSPLINE
+(the glTF spec's Hermite spline, tangents per second scaled by the key interval, rotations
+normalized after). `engine_keys` picks, for every joint's rotation and translation separately,
+the fewest keys it can (a still channel gets none: the node keeps its value), and the values and
+tangents, so that the motion evaluated exactly as the engine evaluates it is within
+``max_error_mm`` on ACL's shell metric (virtual vertices ``shell_mm`` along each joint's axes,
+object space) and on the world position of every joint and end site, at every source frame time.
+
+How: each joint gets a share of the bound by its lever (the farthest point below it, as the
+lossy codec budgets it), each channel is keyed by splitting its worst segment until its own error
+is within its share, then the whole skeleton is evaluated the way the engine does it and keys are
+added where a frame breaks the bound. That check is exact to three.js's arithmetic (float32 key
+times and values, float64 interpolation and transforms: `QuaternionLinearInterpolant`'s slerpFlat,
+GLTFLoader's cubic interpolants, `Matrix4.compose`), and is run again with every operation in
+float32, as engines that compute in float32 do; keys must pass both.
+
+Lengths in the result are metres (glTF's unit), times seconds, rotations unit quaternions
+``(x, y, z, w)``. numpy only; no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import quat
+from .errors import InvalidParameterError
+from .kinematics import forward_kinematics
+from .metrics import ACL_SHELL_MM, matrix_columns
+
+__all__ = ["Track", "EngineKeys", "engine_keys", "evaluate_tracks", "engine_error", "INTERPOLATIONS",
+           "LINEAR", "CUBICSPLINE", "SHORT_SCALE"]
+
+LINEAR = "LINEAR"
+CUBICSPLINE = "CUBICSPLINE"
+INTERPOLATIONS = (LINEAR, CUBICSPLINE)
+
+# glTF's normalized signed short: value = max(c / 32767, -1); three.js multiplies by 1 / 32767
+SHORT_SCALE = 1.0 / 32767.0
+_SHARE = 0.5  # each joint's share of the bound before the whole-skeleton check adds keys
+_MAX_SPLITS = 64
+_MAX_REPAIRS = 200
+
+
+@dataclass(frozen=True)
+class Track:
+    """One animated channel of one joint, as an engine reads it.
+
+    Attributes:
+        joint: index of the joint (the skeleton's order).
+        path: ``"rotation"`` (values ``(K, 4)`` unit quaternions x, y, z, w) or ``"translation"``
+            (values ``(K, 3)`` metres, in the parent's frame).
+        interpolation: ``"LINEAR"`` or ``"CUBICSPLINE"``.
+        times: ``(K,)`` float32 key times in seconds, strictly increasing (source frame ``k`` is at
+            ``k / fps``).
+        values: ``(K, C)`` float32, the values the engine reads (dequantized when ``shorts``).
+        in_tangents, out_tangents: ``(K, C)`` float32, CUBICSPLINE only (None for LINEAR): the
+            derivative per second arriving at and leaving each key; the engine multiplies them by
+            the key interval. The first in-tangent and the last out-tangent are unused (zero).
+        shorts: ``(K, C)`` or, for CUBICSPLINE, ``(K, 3, C)`` (in-tangent, value, out-tangent)
+            int16 when the channel stores as glTF normalized signed shorts (rotations only),
+            else None. ``values`` are then ``float32(shorts * (1 / 32767))``.
+    """
+
+    joint: int
+    path: str
+    interpolation: str
+    times: np.ndarray
+    values: np.ndarray
+    in_tangents: np.ndarray | None = None
+    out_tangents: np.ndarray | None = None
+    shorts: np.ndarray | None = None
+
+    @property
+    def key_count(self) -> int:
+        return int(self.times.size)
+
+    @property
+    def nbytes(self) -> int:
+        """Stored bytes of the channel's outputs (times not included)."""
+        per = 2 if self.shorts is not None else 4
+        return self.values.size * per * (3 if self.interpolation == CUBICSPLINE else 1)
+
+
+@dataclass(frozen=True)
+class EngineKeys:
+    """The keyframes of one clip for an engine, and what they were checked to reach.
+
+    Attributes:
+        names: joint names ``(J,)``; parents: ``(J,)`` parent index, -1 for a root.
+        rest_rotations: ``(J, 4)`` float64 unit quaternions, each joint's rotation where it has no
+            rotation track (its node's value); rest_translations ``(J, 3)`` float64 metres, likewise.
+        end_site_parents ``(E,)``, end_site_offsets ``(E, 3)`` metres: end-site points hanging from
+            joints (checked like joints).
+        tracks: the animated channels, at most one rotation and one translation per joint.
+        interpolation: the interpolation of every track.
+        fps: frames per second of the source; frame k is at ``k / fps`` seconds.
+        frame_count: source frames, all of them checked.
+        max_error_mm: the bound asked for; shell_mm: the virtual-vertex distance.
+        reached_mm: the worst error the engine's motion has (three.js arithmetic), over every
+            joint (shell and position) and end site (position) and frame;
+            reached_float32_mm: the same with every operation in float32.
+        worst_point, worst_frame: where ``reached_mm`` is (a joint name, or ``name/end``).
+    """
+
+    names: tuple
+    parents: np.ndarray
+    rest_rotations: np.ndarray
+    rest_translations: np.ndarray
+    end_site_parents: np.ndarray
+    end_site_offsets: np.ndarray
+    tracks: tuple
+    interpolation: str
+    fps: float
+    frame_count: int
+    max_error_mm: float
+    shell_mm: float
+    reached_mm: float
+    reached_float32_mm: float
+    worst_point: str
+    worst_frame: int
+
+    @property
+    def key_count(self) -> int:
+        return sum(t.key_count for t in self.tracks)
+
+    @property
+    def duration(self) -> float:
+        return (self.frame_count - 1) / self.fps
+
+    def frame_times(self) -> np.ndarray:
+        """``(T,)`` float64 seconds: the source frame times where the bound is checked."""
+        return np.arange(self.frame_count) / self.fps
+
+    def animation_bytes(self) -> int:
+        """Bytes of key times (4 each, one list per distinct key set) and outputs, uncompressed."""
+        sets = {t.times.tobytes() for t in self.tracks}
+        return sum(len(s) for s in sets) + sum(t.nbytes for t in self.tracks)
+
+
+# -- the engine's arithmetic ---------------------------------------------------------------------
+
+def _f32(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
+
+
+def short_quantize(v: np.ndarray) -> np.ndarray:
+    """Normalized signed shorts of values in [-1, 1] (never -32768, which reads as -1.00003)."""
+    return np.clip(np.rint(v / SHORT_SCALE), -32767, 32767).astype(np.int16)
+
+
+def short_values(c: np.ndarray) -> np.ndarray:
+    """What three.js reads from normalized shorts: ``float32(c * (1 / 32767))``, as float64."""
+    return _f32(c.astype(np.float64) * SHORT_SCALE)
+
+
+def unit_shorts(q: np.ndarray) -> np.ndarray:
+    """Normalized shorts of unit quaternions ``(..., 4)`` whose dequantized length is nearest 1:
+    of the roundings up and down of every component, the one with the smallest length error
+    among the four nearest; the Khronos validator requires unit rotations."""
+    scaled = q / SHORT_SCALE
+    lo = np.floor(scaled)
+    best = np.clip(np.rint(scaled), -32767, 32767)
+    best_err = np.abs(np.einsum("...k,...k->...", best * SHORT_SCALE, best * SHORT_SCALE) - 1.0)
+    for mask in range(16):
+        bits = np.array([(mask >> k) & 1 for k in range(4)], dtype=np.float64)
+        cand = np.clip(lo + bits, -32767, 32767)
+        near = np.abs(cand - scaled).max(axis=-1) < 1.0
+        err = np.abs(np.einsum("...k,...k->...", cand * SHORT_SCALE, cand * SHORT_SCALE) - 1.0)
+        better = near & (err < best_err - 1e-15)
+        best = np.where(better[..., None], cand, best)
+        best_err = np.where(better, err, best_err)
+    return best.astype(np.int16)
+
+
+def _slerp_flat(q0, q1, t, dt):
+    """three.js `Quaternion.slerpFlat` on ``(..., 4)`` arrays, in dtype ``dt``."""
+    x0, y0, z0, w0 = (q0[..., k] for k in range(4))
+    x1, y1, z1, w1 = (q1[..., k] for k in range(4))
+    same = (x0 == x1) & (y0 == y1) & (z0 == z1) & (w0 == w1)
+    dot = x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1
+    sign = np.where(dot < 0, dt(-1), dt(1))
+    x1, y1, z1, w1, dot = x1 * sign, y1 * sign, z1 * sign, w1 * sign, dot * sign
+    s = dt(1) - t
+    slerp = dot < dt(0.9995)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        theta = np.arccos(np.where(slerp, dot, dt(0)))
+        sin = np.sin(theta)
+        s_sl = np.sin(s * theta) / sin
+        t_sl = np.sin(t * theta) / sin
+    s = np.where(slerp, s_sl, s)
+    t = np.where(slerp, t_sl, t)
+    out = np.stack([x0 * s + x1 * t, y0 * s + y1 * t, z0 * s + z1 * t, w0 * s + w1 * t], axis=-1)
+    x, y, z, w = (out[..., k] for k in range(4))
+    f = dt(1) / np.sqrt(x * x + y * y + z * z + w * w)
+    out = np.where((slerp | same)[..., None], out, out * f[..., None])
+    return np.where(same[..., None], q0, out)
+
+
+def _hermite(p0, c0, p1, c1, p, dt):
+    """GLTFCubicSplineInterpolant: ``c0 = outTangent_k * td``, ``c1 = inTangent_k+1 * td``."""
+    pp = p * p
+    ppp = pp * p
+    s2 = dt(-2) * ppp + dt(3) * pp
+    s3 = ppp - pp
+    s0 = dt(1) - s2
+    s1 = s3 - pp + p
+    return s0[..., None] * p0 + s1[..., None] * c0 + s2[..., None] * p1 + s3[..., None] * c1
+
+
+def _normalize_quat(q, dt):
+    """three.js `Quaternion.normalize` (the cubic quaternion interpolant's last step)."""
+    x, y, z, w = (q[..., k] for k in range(4))
+    length = np.sqrt(x * x + y * y + z * z + w * w)
+    inv = np.where(length == 0, dt(0), dt(1) / np.where(length == 0, dt(1), length))
+    out = q * inv[..., None]
+    out[length == 0] = np.array([0, 0, 0, 1], dtype=dt)
+    return out
+
+
+def _intervals(keys: np.ndarray, key_times: np.ndarray, sample_times: np.ndarray):
+    """three.js's interval search, for keys on source frames: per sample t and joint, the key
+    starting its interval (-1 before the first) and the one ending it (T after the last).
+    ``keys (T, J)`` marks key frames, ``key_times (T,)`` the float32 time of a key on each frame."""
+    T = keys.shape[0]
+    idx = np.arange(T)[:, None]
+    last = np.maximum.accumulate(np.where(keys, idx, -1), axis=0)  # last key <= t
+    nxt = np.minimum.accumulate(np.where(keys, idx, T)[::-1], axis=0)[::-1]  # next key >= t
+    last_before = np.vstack([np.full((1, keys.shape[1]), -1), last[:-1]])
+    next_after = np.vstack([nxt[1:], np.full((1, keys.shape[1]), T)])
+    own = (key_times <= sample_times)[:, None] & keys  # the key on frame t starts t's interval
+    start = np.where(own, idx, last_before)
+    end = np.where(own, next_after, nxt)
+    return start, end
+
+
+def _evaluate(path, interpolation, keys, S, IN, OUT, key_times, sample_times, dt):
+    """The engine's local values ``(T, J, C)`` of every keyed joint (others: garbage) in dtype dt.
+
+    ``S (T, J, C)`` are the stored values a key on each frame has, ``IN``/``OUT`` the stored
+    tangents (per second) of keys on each frame, all float32-representable."""
+    T, J, C = S.shape
+    start, end = _intervals(keys, key_times, sample_times)
+    first = np.argmax(keys, axis=0)  # per joint, its first key (before-start samples copy it)
+    jj = np.broadcast_to(np.arange(J), (T, J))
+    before = start < 0
+    after = end >= T
+    s = np.where(before, first[None, :], start)
+    e = np.where(after | before, s, end)
+    Sd = S.astype(dt)
+    v0 = Sd[s, jj]
+    v1 = Sd[e, jj]
+    t0 = key_times.astype(dt)[s]
+    t1 = key_times.astype(dt)[e]
+    t = np.broadcast_to(sample_times.astype(dt)[:, None], (T, J))
+    copy = before | after
+    with np.errstate(invalid="ignore", divide="ignore"):
+        td = t1 - t0
+        alpha = np.where(copy, dt(0), (t - t0) / np.where(copy, dt(1), td))
+    if interpolation == LINEAR:
+        if path == "rotation":
+            out = _slerp_flat(v0, v1, alpha, dt)
+        else:
+            w1 = alpha[..., None]
+            out = v0 * (dt(1) - w1) + v1 * w1
+    else:
+        c0 = OUT.astype(dt)[s, jj] * td[..., None]
+        c1 = IN.astype(dt)[e, jj] * td[..., None]
+        out = _hermite(v0, c0, v1, c1, alpha, dt)
+        if path == "rotation":
+            out = _normalize_quat(out, dt)
+    return np.where(copy[..., None], v0, out)
+
+
+def _compose_world(parents, levels, rot, tr, dt):
+    """World matrices ``(T, J, 3, 3)`` and positions ``(T, J, 3)`` as three.js's
+    `Matrix4.compose` and `multiplyMatrices` make them (non-unit quaternions included)."""
+    x, y, z, w = (rot[..., k] for k in range(4))
+    x2, y2, z2 = x + x, y + y, z + z
+    xx, xy, xz = x * x2, x * y2, x * z2
+    yy, yz, zz = y * y2, y * z2, z * z2
+    wx, wy, wz = w * x2, w * y2, w * z2
+    one = dt(1)
+    m = np.empty(rot.shape[:-1] + (3, 3), dtype=dt)
+    m[..., 0, 0] = one - (yy + zz)
+    m[..., 1, 0] = xy + wz
+    m[..., 2, 0] = xz - wy
+    m[..., 0, 1] = xy - wz
+    m[..., 1, 1] = one - (xx + zz)
+    m[..., 2, 1] = yz + wx
+    m[..., 0, 2] = xz + wy
+    m[..., 1, 2] = yz - wx
+    m[..., 2, 2] = one - (xx + yy)
+    wm = np.empty_like(m)
+    wp = np.empty_like(tr)
+    for level in levels:
+        par = parents[level]
+        if par[0] < 0:
+            wm[:, level] = m[:, level]
+            wp[:, level] = tr[:, level]
+            continue
+        pm = wm[:, par]
+        wm[:, level] = pm @ m[:, level]
+        wp[:, level] = (pm @ tr[:, level, :, None])[..., 0] + wp[:, par]
+    return wm, wp
+
+
+# -- the problem, set up once ----------------------------------------------------------------------
+
+class _Problem:
+    """The clip in metres, its reference world motion, levers and tolerances."""
+
+    def __init__(self, clip, max_error_mm: float, shell_mm: float):
+        sk = clip.skeleton
+        self.clip = clip
+        self.skeleton = sk
+        self.T, self.J = clip.frame_count, sk.joint_count
+        self.metres = clip.unit.metres
+        self.bound = max_error_mm / 1000.0  # metres
+        self.shell = shell_mm / 1000.0
+        self.fps = clip.fps
+        self.rot = clip.rotations
+        self.tr = clip.translations * self.metres
+        self.es_parents = sk.end_site_parents
+        self.es_offsets = sk.end_site_offsets * self.metres
+        self.sample_times = np.arange(self.T) / self.fps
+        self.key_times = _f32(self.sample_times)
+        wr, wp = forward_kinematics(sk, self.rot, self.tr)
+        self.ref_m = np.moveaxis(matrix_columns(wr), (0, 1), (-2, -1))  # (T, J, 3, 3)
+        self.ref_p = wp
+        self.ref_end = wp[:, self.es_parents] + np.einsum("tjab,jb->tja", self.ref_m[:, self.es_parents], self.es_offsets)
+        self.levers = self._levers()
+        # a vertex's joint: joints are themselves, end sites their parent
+        self.vertex_joint = np.concatenate([np.arange(self.J), self.es_parents])
+        self.vertex_names = list(sk.names) + [sk.names[p] + "/end" for p in self.es_parents]
+        anc = np.zeros((self.J, self.J), dtype=bool)  # anc[v, a]: a is v or above it
+        for v in range(self.J):
+            a = v
+            while a >= 0:
+                anc[v, a] = True
+                a = sk.parents[a]
+        self.ancestors = anc
+
+    def _levers(self) -> np.ndarray:
+        """Per joint: the longest chain (bone lengths at their largest over the clip) from it to
+        any joint or end site below, plus the shell; a rotation error e there moves no checked
+        point by more than ``lever * e``."""
+        sk = self.skeleton
+        length = np.linalg.norm(self.tr, axis=-1).max(axis=0)
+        reach = np.zeros(self.J)  # farthest chain below each joint
+        es_len = np.linalg.norm(self.es_offsets, axis=-1)
+        for e, p in enumerate(self.es_parents):
+            reach[p] = max(reach[p], es_len[e])
+        for j in range(self.J - 1, -1, -1):  # children come after parents
+            p = sk.parents[j]
+            if p >= 0:
+                reach[p] = max(reach[p], reach[j] + length[j])
+        return reach + self.shell
+
+
+# -- per-channel key selection -------------------------------------------------------------------
+
+class _Channel:
+    """Keys, stored values and tangents of one channel kind (rotation or translation) of every
+    joint, as ``(T, J, ...)`` arrays: a key on frame t of joint j is ``keys[t, j]``."""
+
+    def __init__(self, problem: _Problem, path: str, interpolation: str, tol: np.ndarray):
+        self.p = problem
+        self.path = path
+        self.interpolation = interpolation
+        self.tol = tol
+        src = problem.rot if path == "rotation" else problem.tr
+        self.src = src
+        T, J, C = src.shape
+        self.C = C
+        # the node's value where a joint has no track: frame 0's (float64, exact in JSON)
+        self.rest = src[0].copy()
+        if path == "rotation":
+            dev = quat.angle(quat.mul(quat.conj(src[:1]), src)).max(axis=0)
+        else:
+            dev = np.linalg.norm(src - src[:1], axis=-1).max(axis=0)
+        self.on = dev > tol
+        self.shorts = np.zeros(J, dtype=bool)
+        self.stored_f32 = _f32(src)
+        self.stored_short = None
+        if path == "rotation":
+            # shorts where their rounding costs at most a quarter of the joint's share
+            self.short_ints = unit_shorts(src)
+            self.stored_short = short_values(self.short_ints)
+            err = _rotation_error(self.stored_short, src).max(axis=0)
+            self.shorts = err <= 0.25 * tol
+        self.keys = np.zeros((T, J), dtype=bool)
+        self.keys[0, self.on] = True
+        self.keys[-1, self.on] = True
+        self.IN = np.zeros((T, J, C))
+        self.OUT = np.zeros((T, J, C))
+
+    @property
+    def stored(self) -> np.ndarray:
+        if self.stored_short is None or not self.shorts.any():
+            return self.stored_f32
+        return np.where(self.shorts[None, :, None], self.stored_short, self.stored_f32)
+
+    def fit_tangents(self) -> None:
+        """Per segment between keys, the out- and in-tangent that fit the source frames inside
+        it best (least squares, a small pull towards the chord keeps short segments defined);
+        stored float32 (or as shorts when they fit in [-1, 1] and the joint stores shorts)."""
+        if self.interpolation != CUBICSPLINE:
+            return
+        p = self.p
+        T, J, C = self.src.shape
+        S = self.stored
+        idx = np.arange(T)[:, None]
+        last = np.maximum.accumulate(np.where(self.keys, idx, -1), axis=0)
+        nxt = np.minimum.accumulate(np.where(self.keys, idx, T)[::-1], axis=0)[::-1]
+        inner = (~self.keys) & (last >= 0) & (nxt < T) & self.on[None, :]
+        jj = np.broadcast_to(np.arange(J), (T, J))
+        a, b = last[inner], nxt[inner]
+        j = jj[inner]
+        t = np.broadcast_to(idx, (T, J))[inner]
+        u = (p.sample_times[t] - p.sample_times[a]) / (p.sample_times[b] - p.sample_times[a])
+        uu, uuu = u * u, u * u * u
+        s1 = uuu - 2 * uu + u
+        s3 = uuu - uu
+        s0 = 2 * uuu - 3 * uu + 1
+        s2 = -2 * uuu + 3 * uu
+        seg = j * T + a
+        n = J * T
+        lam = 1e-4
+        A11 = np.bincount(seg, s1 * s1, n) + lam
+        A12 = np.bincount(seg, s1 * s3, n)
+        A22 = np.bincount(seg, s3 * s3, n) + lam
+        det = A11 * A22 - A12 * A12
+        # every segment: (start frame, end frame, joint)
+        ka, kj = np.nonzero(self.keys & self.on[None, :])
+        order = np.lexsort((ka, kj))
+        ka, kj = ka[order], kj[order]
+        pair = kj[1:] == kj[:-1]
+        sa, sb, sj = ka[:-1][pair], ka[1:][pair], kj[:-1][pair]
+        sid = sj * T + sa
+        td = p.key_times[sb] - p.key_times[sa]
+        self.IN[:] = 0.0
+        self.OUT[:] = 0.0
+        for c in range(C):
+            r = self.src[t, j, c] - s0 * S[a, j, c] - s2 * S[b, j, c]
+            d = (S[sb, sj, c] - S[sa, sj, c])
+            b1 = np.bincount(seg, s1 * r, n)[sid] + lam * d
+            b2 = np.bincount(seg, s3 * r, n)[sid] + lam * d
+            c0 = (A22[sid] * b1 - A12[sid] * b2) / det[sid]
+            c1 = (A11[sid] * b2 - A12[sid] * b1) / det[sid]
+            self.OUT[sa, sj, c] = c0 / td
+            self.IN[sb, sj, c] = c1 / td
+        self._store_tangents()
+
+    def _store_tangents(self) -> None:
+        if self.path == "rotation" and self.shorts.any():
+            big = (np.abs(self.IN).max(axis=(0, 2)) > 1.0) | (np.abs(self.OUT).max(axis=(0, 2)) > 1.0)
+            self.shorts &= ~big  # a tangent outside [-1, 1] cannot be a normalized short
+        self.IN = _f32(self.IN)
+        self.OUT = _f32(self.OUT)
+        if self.path == "rotation" and self.shorts.any():
+            sh = self.shorts
+            self.IN[:, sh] = short_values(short_quantize(self.IN[:, sh]))
+            self.OUT[:, sh] = short_values(short_quantize(self.OUT[:, sh]))
+
+    def evaluate(self, dt=np.float64) -> np.ndarray:
+        p = self.p
+        return _evaluate(self.path, self.interpolation, self.keys, self.stored, self.IN, self.OUT,
+                         p.key_times, p.sample_times, dt)
+
+    def local_error(self) -> np.ndarray:
+        """``(T, J)``: angle (radians) or distance (metres) of the engine's value from the source."""
+        e = self.evaluate()
+        if self.path == "rotation":
+            return _rotation_error(e, self.src)
+        return np.linalg.norm(e - self.src, axis=-1)
+
+    def split(self) -> None:
+        """Add keys until every joint's own channel error is within its tolerance: each round
+        keys the worst frame of every segment that breaks it."""
+        for _ in range(_MAX_SPLITS):
+            self.fit_tangents()
+            err = self.local_error()
+            bad = (err > self.tol[None, :]) & self.on[None, :]
+            if not bad.any():
+                return
+            at_key = bad & self.keys
+            if at_key.any():  # the stored value itself is off: store float32 there
+                self.shorts[np.nonzero(at_key.any(axis=0))[0]] = False
+                continue
+            self.add_worst(bad, err)
+        raise AssertionError("key splitting did not converge")  # every frame a key always passes
+
+    def add_worst(self, bad, err) -> None:
+        T = self.keys.shape[0]
+        t, j = np.nonzero(bad)
+        last = np.maximum.accumulate(np.where(self.keys, np.arange(T)[:, None], -1), axis=0)
+        seg = j * T + last[t, j]
+        order = np.lexsort((-err[t, j], seg))
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = seg[order][1:] != seg[order][:-1]
+        pick = order[first]
+        self.keys[t[pick], j[pick]] = True
+
+    def tracks(self) -> list[Track]:
+        out = []
+        S = self.stored
+        cubic = self.interpolation == CUBICSPLINE
+        for j in np.nonzero(self.on)[0]:
+            frames = np.nonzero(self.keys[:, j])[0]
+            values = S[frames, j].astype(np.float32)
+            tin = self.IN[frames, j].astype(np.float32) if cubic else None
+            tout = self.OUT[frames, j].astype(np.float32) if cubic else None
+            if cubic:
+                tin[0] = 0.0
+                tout[-1] = 0.0
+            shorts = None
+            if self.path == "rotation" and self.shorts[j]:
+                shorts = self.short_ints[frames, j]
+                if cubic:
+                    shorts = np.stack([short_quantize(tin.astype(np.float64)), shorts,
+                                       short_quantize(tout.astype(np.float64))], axis=1)
+            out.append(Track(int(j), self.path, self.interpolation, self.p.key_times[frames].astype(np.float32),
+                             values, tin, tout, shorts))
+        return out
+
+
+def _rotation_error(q, ref) -> np.ndarray:
+    """Angle (radians) between possibly non-unit quaternions ``q`` and unit ``ref``."""
+    n = np.linalg.norm(q, axis=-1)
+    dot = np.abs(np.einsum("...k,...k->...", q, ref)) / np.maximum(n, 1e-300)
+    return 2.0 * np.arccos(np.minimum(dot, 1.0))
+
+
+# -- the whole skeleton, as the engine computes it -------------------------------------------------
+
+def _local_motion(problem, rot: _Channel, tr: _Channel, dt):
+    r = np.broadcast_to(rot.rest.astype(dt), rot.src.shape).copy()
+    t = np.broadcast_to(tr.rest.astype(dt), tr.src.shape).copy()
+    if rot.on.any():
+        r[:, rot.on] = rot.evaluate(dt)[:, rot.on]
+    if tr.on.any():
+        t[:, tr.on] = tr.evaluate(dt)[:, tr.on]
+    return r, t
+
+
+def _point_errors(problem: _Problem, rot, tr, dt) -> np.ndarray:
+    """``(T, J + E)`` metres: per joint the larger of its shell and position error, per end site
+    its position error, of the motion the engine computes in dtype dt."""
+    p = problem
+    sk = p.skeleton
+    wm, wp = _compose_world(sk.parents, sk.levels, rot.astype(dt), tr.astype(dt), dt)
+    par = p.es_parents
+    end = (wm[:, par] @ p.es_offsets.astype(dt)[None, :, :, None])[..., 0] + wp[:, par]
+    return _world_errors(p, wm.astype(np.float64), wp.astype(np.float64), end.astype(np.float64))
+
+
+def _world_errors(p: _Problem, wm, wp, end) -> np.ndarray:
+    dp = wp - p.ref_p
+    shell = np.sqrt(np.einsum("tjk,tjk->tj", dp, dp))
+    for k in range(3):
+        d = (wm[..., :, k] - p.ref_m[..., :, k]) * p.shell + dp
+        shell = np.maximum(shell, np.sqrt(np.einsum("tjk,tjk->tj", d, d)))
+    de = end - p.ref_end
+    return np.concatenate([shell, np.sqrt(np.einsum("tjk,tjk->tj", de, de))], axis=1)
+
+
+def _errors(problem, rot: _Channel, tr: _Channel) -> tuple[np.ndarray, np.ndarray]:
+    """Point errors (metres) of three.js's arithmetic and of an all-float32 engine."""
+    e64 = _point_errors(problem, *_local_motion(problem, rot, tr, np.float64), np.float64)
+    e32 = _point_errors(problem, *_local_motion(problem, rot, tr, np.float32), np.float32)
+    return e64, e32
+
+
+def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
+    """Add keys where the whole skeleton breaks the bound: for every point over it, the channel
+    above it (its joint's or an ancestor's) whose own error is the largest share of its
+    tolerance gets a key on that frame. Returns the final errors."""
+    p = problem
+    limit = p.bound * (1.0 - 1e-9)
+    for _ in range(_MAX_REPAIRS):
+        e64, e32 = _errors(p, rot, tr)
+        worst = np.maximum(e64, e32)
+        bad_t, bad_v = np.nonzero(worst > limit)
+        if bad_t.size == 0:
+            return e64, e32
+        ratio_r = rot.local_error() / rot.tol[None, :]
+        ratio_t = tr.local_error() / np.maximum(tr.tol[None, :], 1e-300)
+        ratio_r = np.where(rot.on[None, :] & ~rot.keys, ratio_r, -1.0)
+        ratio_t = np.where(tr.on[None, :] & ~tr.keys, ratio_t, -1.0)
+        anc = p.ancestors[p.vertex_joint[bad_v]]  # (M, J)
+        cand_r = np.where(anc, ratio_r[bad_t], -1.0)
+        cand_t = np.where(anc, ratio_t[bad_t], -1.0)
+        jr, jt = cand_r.argmax(axis=1), cand_t.argmax(axis=1)
+        br = cand_r[np.arange(bad_t.size), jr]
+        bt = cand_t[np.arange(bad_t.size), jt]
+        stuck = (br < 0) & (bt < 0)
+        if stuck.all():
+            # every channel above is keyed on those frames: the stored values themselves are off
+            joints = np.nonzero(anc[stuck].any(axis=0) & rot.shorts)[0]
+            if joints.size == 0:
+                raise InvalidParameterError(
+                    f"a bound of {p.bound * 1000:g} mm is below what float32 keys can hold for this clip "
+                    f"({worst.max() * 1000:.3g} mm with every frame a key at {p.vertex_names[bad_v[0]]}); use a larger bound")
+            rot.shorts[joints] = False
+            rot.fit_tangents()
+            continue
+        use_r = ~stuck & (br >= bt)
+        use_t = ~stuck & ~use_r
+        rot.keys[bad_t[use_r], jr[use_r]] = True
+        tr.keys[bad_t[use_t], jt[use_t]] = True
+        rot.fit_tangents()
+        tr.fit_tangents()
+    raise AssertionError("repair did not converge")
+
+
+def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, shell_mm: float = ACL_SHELL_MM,
+                share: float = _SHARE) -> EngineKeys:
+    """Keys for an engine that plays ``clip`` within ``max_error_mm`` (see the module docstring).
+
+    Args:
+        interpolation: ``"LINEAR"`` or ``"CUBICSPLINE"`` (every track).
+        shell_mm: ACL's virtual-vertex distance (default 30 mm).
+        share: the fraction of the bound each joint's own channels get before the whole-skeleton
+            check (0 < share <= 1); the check adds keys wherever that was too much.
+    """
+    interpolation = str(interpolation).upper()
+    if interpolation not in INTERPOLATIONS:
+        raise InvalidParameterError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {interpolation!r}")
+    for what, v in (("max_error", max_error_mm), ("shell distance", shell_mm)):
+        if not np.isfinite(v) or v <= 0:
+            raise InvalidParameterError(f"{what} must be a positive number of millimetres, got {v!r}")
+    if not (0 < share <= 1):
+        raise InvalidParameterError(f"share must be in (0, 1], got {share!r}")
+    p = _Problem(clip, max_error_mm, shell_mm)
+    if p.T < 2:
+        interpolation = LINEAR  # a cubic spline needs two keys
+    tol_r = share * p.bound / p.levers
+    tol_t = np.full(p.J, share * p.bound)
+    rot = _Channel(p, "rotation", interpolation, tol_r)
+    tr = _Channel(p, "translation", interpolation, tol_t)
+    if not rot.on.any() and not tr.on.any():
+        # a still clip: one track keeps the animation's length (the root's rotation, two keys)
+        rot.on[0] = True
+        rot.keys[0, 0] = rot.keys[-1, 0] = True
+    rot.split()
+    tr.split()
+    e64, e32 = _repair(p, rot, tr)
+    worst = int(np.argmax(e64))
+    t, v = np.unravel_index(worst, e64.shape)
+    sk = clip.skeleton
+    return EngineKeys(
+        names=tuple(sk.names), parents=sk.parents.copy(), rest_rotations=rot.rest.copy(),
+        rest_translations=tr.rest.copy(), end_site_parents=p.es_parents.copy(), end_site_offsets=p.es_offsets.copy(),
+        tracks=tuple(sorted(rot.tracks() + tr.tracks(), key=lambda k: (k.joint, k.path != "rotation"))),
+        interpolation=interpolation, fps=p.fps, frame_count=p.T, max_error_mm=float(max_error_mm),
+        shell_mm=float(shell_mm), reached_mm=float(e64.max() * 1000), reached_float32_mm=float(e32.max() * 1000),
+        worst_point=p.vertex_names[v], worst_frame=int(t),
+    )
+
+
+# -- for engine bridges and tests: evaluate keys as three.js does ----------------------------------
+
+def evaluate_tracks(keys: EngineKeys, sample_times: np.ndarray | None = None, float32: bool = False):
+    """Local rotations ``(T, J, 4)`` and translations ``(T, J, 3)`` (metres) the engine computes
+    from ``keys`` at ``sample_times`` (default: every source frame), with three.js's arithmetic
+    (``float32=True``: every operation in float32)."""
+    dt = np.float32 if float32 else np.float64
+    ts = keys.frame_times() if sample_times is None else np.asarray(sample_times, dtype=np.float64)
+    J = len(keys.names)
+    rot = np.broadcast_to(keys.rest_rotations.astype(dt), (ts.size, J, 4)).copy()
+    tr = np.broadcast_to(keys.rest_translations.astype(dt), (ts.size, J, 3)).copy()
+    for track in keys.tracks:
+        times = track.times.astype(np.float64)
+        i1 = np.searchsorted(times, ts, side="right")  # three.js: times[i1 - 1] <= t < times[i1]
+        K = times.size
+        # one "joint" per sample: its interval's keys as frames 0 and 1 of a two-frame problem
+        s = np.clip(i1 - 1, 0, K - 1)
+        e = np.minimum(i1, K - 1)
+        out = _segment_values(track, s, e, times, ts, i1 == 0, i1 >= K, dt)
+        (rot if track.path == "rotation" else tr)[:, track.joint] = out
+    return rot, tr
+
+
+def _segment_values(track: Track, s, e, times, ts, before, after, dt):
+    S = track.values.astype(dt)
+    copy = before | after
+    e = np.where(copy, s, e)
+    v0, v1 = S[s], S[e]
+    t0, t1 = times.astype(dt)[s], times.astype(dt)[e]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        td = t1 - t0
+        alpha = np.where(copy, dt(0), (ts.astype(dt) - t0) / np.where(copy, dt(1), td))
+    if track.interpolation == LINEAR:
+        if track.path == "rotation":
+            out = _slerp_flat(v0, v1, alpha, dt)
+        else:
+            out = v0 * (dt(1) - alpha[:, None]) + v1 * alpha[:, None]
+    else:
+        c0 = track.out_tangents.astype(dt)[s] * td[:, None]
+        c1 = track.in_tangents.astype(dt)[e] * td[:, None]
+        out = _hermite(v0, c0, v1, c1, alpha, dt)
+        if track.path == "rotation":
+            out = _normalize_quat(out, dt)
+    return np.where(copy[:, None], v0, out)
+
+
+def engine_error(clip, rotations: np.ndarray, translations_m: np.ndarray, shell_mm: float = ACL_SHELL_MM,
+                 world: tuple | None = None) -> np.ndarray:
+    """``(T, J + E)`` millimetres: the error of local motion ``rotations (T, J, 4)`` (any length)
+    and ``translations_m (T, J, 3)`` (metres) against ``clip``, as `engine_keys` checks it: per
+    joint the larger of its shell and position error, per end site its position error.
+    ``world``: instead, the engine's own world matrices ``(T, J, 3, 3)`` and positions
+    ``(T, J + E, 3)`` in metres (as a browser measured them)."""
+    p = _Problem(clip, 1.0, shell_mm)
+    if world is None:
+        return _point_errors(p, rotations, translations_m, np.float64) * 1000.0
+    wm, wpos = world
+    return _world_errors(p, wm, wpos[:, : p.J], wpos[:, p.J:]) * 1000.0
