@@ -33,7 +33,7 @@ from .errors import InvalidParameterError
 from .kinematics import forward_kinematics
 from .metrics import ACL_SHELL_MM, matrix_columns
 
-__all__ = ["Track", "EngineKeys", "engine_keys", "evaluate_tracks", "engine_error", "INTERPOLATIONS",
+__all__ = ["Track", "EngineKeys", "engine_keys", "raw_keys", "evaluate_tracks", "engine_error", "INTERPOLATIONS",
            "LINEAR", "CUBICSPLINE", "SHORT_SCALE"]
 
 LINEAR = "LINEAR"
@@ -321,6 +321,7 @@ class _Problem:
         self.skeleton = sk
         self.T, self.J = clip.frame_count, sk.joint_count
         self.metres = clip.unit.metres
+        self.max_error_mm, self.shell_mm = max_error_mm, shell_mm
         self.bound = max_error_mm / 1000.0  # metres
         self.shell = shell_mm / 1000.0
         self.fps = clip.fps
@@ -651,15 +652,35 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
     rot.split()
     tr.split()
     e64, e32 = _repair(p, rot, tr)
+    return _result(p, rot, tr, interpolation, e64, e32)
+
+
+def raw_keys(clip, shell_mm: float = ACL_SHELL_MM) -> EngineKeys:
+    """Every source frame a LINEAR float32 key on every joint's rotation and on the translation of
+    every joint with position channels: the plain per-frame export of the source, the baseline
+    that `engine_keys` is measured against."""
+    p = _Problem(clip, 1.0, shell_mm)
+    rot = _Channel(p, "rotation", LINEAR, np.zeros(p.J))
+    tr = _Channel(p, "translation", LINEAR, np.zeros(p.J))
+    rot.on[:] = True
+    tr.on[:] = clip.skeleton.has_position
+    rot.shorts[:] = False
+    rot.keys[:] = rot.on[None, :]
+    tr.keys[:] = tr.on[None, :]
+    e64, e32 = _errors(p, rot, tr)
+    return _result(p, rot, tr, LINEAR, e64, e32, bound=max(e64.max(), e32.max()) * 1000.0)
+
+
+def _result(p: _Problem, rot: _Channel, tr: _Channel, interpolation: str, e64, e32, bound=None) -> EngineKeys:
     worst = int(np.argmax(e64))
     t, v = np.unravel_index(worst, e64.shape)
-    sk = clip.skeleton
+    sk = p.skeleton
     return EngineKeys(
         names=tuple(sk.names), parents=sk.parents.copy(), rest_rotations=rot.rest.copy(),
         rest_translations=tr.rest.copy(), end_site_parents=p.es_parents.copy(), end_site_offsets=p.es_offsets.copy(),
         tracks=tuple(sorted(rot.tracks() + tr.tracks(), key=lambda k: (k.joint, k.path != "rotation"))),
-        interpolation=interpolation, fps=p.fps, frame_count=p.T, max_error_mm=float(max_error_mm),
-        shell_mm=float(shell_mm), reached_mm=float(e64.max() * 1000), reached_float32_mm=float(e32.max() * 1000),
+        interpolation=interpolation, fps=p.fps, frame_count=p.T, max_error_mm=float(p.max_error_mm if bound is None else bound),
+        shell_mm=float(p.shell_mm), reached_mm=float(e64.max() * 1000), reached_float32_mm=float(e32.max() * 1000),
         worst_point=p.vertex_names[v], worst_frame=int(t),
     )
 

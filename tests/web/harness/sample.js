@@ -1,0 +1,73 @@
+// Load one glTF file with three.js's GLTFLoader, play its first animation with an
+// AnimationMixer, and record the world matrix of every node at the requested times.
+//
+// Page parameters: ?file=URL[&fps=HZ&frames=N]. Without fps/frames, the animation's
+// extras.mocodec (written by `mocodec export`) gives them; source frame k is at k / fps seconds.
+// The result is left in window.__mocodec: {ok, nodes: [glTF node indices], frames, fps,
+// names: [node names], world: base64 of Float64Array (frames, nodes, 12): the 3x3 linear part
+// column by column, then the position}; or {ok: false, error}.
+import * as THREE from "three";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
+
+function base64(bytes) {
+  let s = "";
+  const step = 0x8000;
+  for (let i = 0; i < bytes.length; i += step) {
+    s += String.fromCharCode.apply(null, bytes.subarray(i, i + step));
+  }
+  return btoa(s);
+}
+
+async function run() {
+  const params = new URLSearchParams(location.search);
+  const loader = new GLTFLoader();
+  loader.setMeshoptDecoder(MeshoptDecoder);
+  const gltf = await loader.loadAsync(params.get("file"));
+  const animation = gltf.parser.json.animations?.[0];
+  const info = animation?.extras?.mocodec ?? {};
+  const fps = Number(params.get("fps") ?? info.fps);
+  const frames = Number(params.get("frames") ?? info.frame_count);
+  if (!(fps > 0) || !(frames > 0)) throw new Error("no frame rate or frame count: give ?fps=&frames=");
+
+  // every node of the file that three.js made an object for, by glTF index
+  const byIndex = new Map();
+  gltf.scene.traverse((obj) => {
+    const a = gltf.parser.associations.get(obj);
+    if (a && a.nodes !== undefined && !byIndex.has(a.nodes)) byIndex.set(a.nodes, obj);
+  });
+  const nodes = [...byIndex.keys()].sort((a, b) => a - b);
+  const objects = nodes.map((i) => byIndex.get(i));
+
+  const mixer = new THREE.AnimationMixer(gltf.scene);
+  if (gltf.animations.length) {
+    const action = mixer.clipAction(gltf.animations[0]);
+    action.setLoop(THREE.LoopOnce, 1);
+    action.clampWhenFinished = true;
+    action.play();
+  }
+  const out = new Float64Array(frames * nodes.length * 12);
+  let o = 0;
+  for (let k = 0; k < frames; k++) {
+    for (const action of mixer._actions) action.paused = false;
+    mixer.setTime(k / fps);
+    gltf.scene.updateMatrixWorld(true);
+    for (const obj of objects) {
+      const e = obj.matrixWorld.elements;
+      out[o++] = e[0]; out[o++] = e[1]; out[o++] = e[2];
+      out[o++] = e[4]; out[o++] = e[5]; out[o++] = e[6];
+      out[o++] = e[8]; out[o++] = e[9]; out[o++] = e[10];
+      out[o++] = e[12]; out[o++] = e[13]; out[o++] = e[14];
+    }
+  }
+  return {
+    ok: true, nodes, frames, fps, revision: THREE.REVISION,
+    names: objects.map((obj) => obj.name),
+    world: base64(new Uint8Array(out.buffer)),
+  };
+}
+
+run().then(
+  (r) => { window.__mocodec = r; document.getElementById("status").textContent = "done"; },
+  (e) => { window.__mocodec = { ok: false, error: String(e && e.stack || e) }; },
+);

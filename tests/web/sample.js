@@ -1,0 +1,51 @@
+// Drive Debian's chromium headless (playwright-core, no browser download) through the sampling
+// page for each file, and print one JSON line per file: the page's result plus any console
+// errors. Usage: node sample.js BASE_URL FILE_URL... (FILE_URL relative to BASE_URL; a FILE_URL
+// may end in "#fps=HZ&frames=N" for files without mocodec's extras).
+// Environment: MOCODEC_CHROMIUM (default /usr/bin/chromium), MOCODEC_TIMEOUT_MS (default 120000).
+"use strict";
+const fs = require("fs");
+const os = require("os");
+const path = require("path");
+const { chromium } = require("playwright-core");
+
+const FLAGS = [
+  "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+  "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+  "--disable-default-apps", "--disable-extensions",
+];
+
+(async () => {
+  const [base, ...files] = process.argv.slice(2);
+  const timeout = Number(process.env.MOCODEC_TIMEOUT_MS || 120000);
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), "mocodec-chromium-"));
+  const context = await chromium.launchPersistentContext(profile, {
+    executablePath: process.env.MOCODEC_CHROMIUM || "/usr/bin/chromium",
+    headless: true,
+    args: FLAGS,
+  });
+  try {
+    for (const file of files) {
+      const page = await context.newPage();
+      const problems = [];
+      page.on("console", (m) => { if (m.type() === "error") problems.push(m.text()); });
+      page.on("pageerror", (e) => problems.push(String(e)));
+      page.on("requestfailed", (r) => problems.push(`request failed: ${r.url()}`));
+      const [name, extra] = file.split("#");
+      const query = `file=${encodeURIComponent(new URL(name, base).href)}${extra ? "&" + extra : ""}`;
+      await page.goto(new URL(`harness/sample.html?${query}`, base).href);
+      await page.waitForFunction(() => window.__mocodec !== undefined, null, { timeout });
+      const result = await page.evaluate(() => window.__mocodec);
+      result.file = file;
+      result.console_errors = problems;
+      process.stdout.write(JSON.stringify(result) + "\n");
+      await page.close();
+    }
+  } finally {
+    await context.close();
+    fs.rmSync(profile, { recursive: true, force: true });
+  }
+})().catch((e) => {
+  console.error(String(e && e.stack || e));
+  process.exit(1);
+});
