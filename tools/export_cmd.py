@@ -1,0 +1,88 @@
+"""`mocodec export`: a clip as glTF 2.0 that engines play within the error bound."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ..codec.errors import InvalidParameterError
+from ..formats.atomic import refuse_overwrite_input
+from ..formats.gltf import INTERPOLATION_CHOICES, SUFFIXES, export_clip
+from .inputs import add_input_options, read_input
+
+__all__ = ["add_parser", "cmd_export", "read_clip"]
+
+
+def read_clip(args, path, clip_name: str | None):
+    """The clip to export: a .mch5 file's clip (decoded), or a mocap file as the project reads it."""
+    from .codec_cmd import _pick_clip, is_container
+
+    if is_container(path):
+        from ..formats.container import Archive
+
+        with Archive(path) as arc:
+            return arc.decode(_pick_clip(arc, clip_name))
+    if clip_name is not None:
+        raise InvalidParameterError(f"{path}: --clip applies to .mch5 files only (a mocap file holds one clip)")
+    return read_input(args, path)
+
+
+def cmd_export(args) -> int:
+    from .codec_cmd import parse_length_mm
+
+    src, out = args.input, args.output
+    if Path(out).suffix.lower() not in SUFFIXES:
+        raise InvalidParameterError(f"{out}: the output must end in .glb (binary) or .gltf (JSON, buffer embedded)")
+    inputs = [src] + ([args.asf] if getattr(args, "asf", None) else [])
+    refuse_overwrite_input(out, inputs)
+    bound = parse_length_mm(args.max_error)
+    clip = read_clip(args, src, args.clip)
+    t = time.perf_counter()
+    result = export_clip(clip, out, bound, args.interpolation)
+    seconds = time.perf_counter() - t
+    row = {"clip": clip.name, "input": str(src), **result.to_dict(), "export_seconds": seconds,
+           "raw_animation_bytes": raw_animation_bytes(clip)}
+    if args.json:
+        print(json.dumps(row, indent=2))
+        return 0
+    k = result.keys
+    other = {i: b for i, b in result.tried.items() if i != k.interpolation}
+    also = "".join(f"; {i} would be {b:,} bytes" for i, b in other.items())
+    print(f"{clip.name}: wrote {out} ({result.file_bytes:,} bytes, of which animation {result.animation_bytes:,}; "
+          f"per-frame float32 keys would take {row['raw_animation_bytes']:,}{also})")
+    print(f"  {k.interpolation}: {k.key_count:,} keys on {len(k.tracks)} tracks "
+          f"({row['short_tracks']} rotation tracks as normalized shorts), {k.frame_count} frames at {k.fps:g} Hz")
+    print(f"  engine error at most {k.reached_mm:.4f} mm ({k.worst_point}, frame {k.worst_frame}; "
+          f"{k.reached_float32_mm:.4f} mm computed in float32) within {bound:g} mm, in {seconds:.2f} s")
+    return 0
+
+
+def raw_animation_bytes(clip) -> int:
+    """Bytes of the plain export: one float32 key per frame on every joint's rotation and on every
+    position channel's translation, and the key times."""
+    positions = int(clip.skeleton.has_position.sum())
+    return clip.frame_count * (4 + 16 * clip.joint_count + 12 * positions)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "export", help="write a clip as glTF 2.0 (.glb/.gltf) that engines play within the error bound",
+        description="Write a clip as glTF 2.0: the skeleton as a node hierarchy with a skin and a small bone mesh, "
+                    "and one animation whose keys (per joint and channel) are chosen so that the motion an engine "
+                    "computes from them (three.js's arithmetic, and again all in float32) is within the bound at "
+                    "every source frame, on ACL's metric (virtual vertices 3 cm along each joint's axes) and on "
+                    "the position of every joint and end site. Lengths in metres, the source's axes kept (Y up). "
+                    "The bound is measured against the motion read: for a .mch5 file, its decoded clip.")
+    p.add_argument("input", metavar="IN", help="a .mch5 file, or a mocap file (BVH, ASF/AMC)")
+    p.add_argument("output", metavar="OUT.glb|OUT.gltf",
+                   help=".glb (one binary file) or .gltf (JSON with the buffer embedded as base64)")
+    p.add_argument("--clip", default=None, metavar="NAME", help="which clip of a .mch5 archive (default: the only one)")
+    p.add_argument("--max-error", default="0.1mm", metavar="VALUE[mm|cm|m]",
+                   help="the error bound in the engine (default: 0.1mm; a bare number is mm)")
+    p.add_argument("--interpolation", choices=INTERPOLATION_CHOICES, default="auto",
+                   help="glTF keyframe interpolation: linear (slerp/lerp), cubicspline (Hermite with tangents), "
+                        "or auto: both, keeping the smaller file (default: auto)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    add_input_options(p)
+    p.set_defaults(run=cmd_export)
