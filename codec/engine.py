@@ -149,6 +149,11 @@ def _f32(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float32).astype(np.float64)
 
 
+def _shortest32(x: np.ndarray) -> np.ndarray:
+    """Each value as the float64 reading of its float32's shortest decimal (``repr``)."""
+    return np.array([float(str(np.float32(v))) for v in np.ravel(x)], dtype=np.float64).reshape(np.shape(x))
+
+
 def short_quantize(v: np.ndarray) -> np.ndarray:
     """Normalized signed shorts of values in [-1, 1] (never -32768, which reads as -1.00003)."""
     return np.clip(np.rint(v / SHORT_SCALE), -32767, 32767).astype(np.int16)
@@ -379,8 +384,9 @@ class _Channel:
         self.src = src
         T, J, C = src.shape
         self.C = C
-        # the node's value where a joint has no track: frame 0's (float64, exact in JSON)
-        self.rest = src[0].copy()
+        # the node's value where a joint has no track: frame 0's, as float32's shortest decimal
+        # (what the file's JSON says, read back as float64 as engines read JSON)
+        self.rest = _shortest32(src[0])
         if path == "rotation":
             dev = quat.angle(quat.mul(quat.conj(src[:1]), src)).max(axis=0)
         else:

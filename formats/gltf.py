@@ -76,34 +76,60 @@ class Exported:
 
 
 class _Buffer:
-    """The binary buffer, its views and accessors, built up in order."""
+    """The binary buffer, its views and accessors, built up in order. With ``meshopt``, every view
+    is stored compressed (EXT_meshopt_compression, attribute or triangle mode, no filter: lossless,
+    so the engine reads exactly the values that were checked) and points into a fallback buffer
+    that holds no data."""
 
-    def __init__(self):
+    def __init__(self, meshopt: bool = False):
         self.chunks: list[bytes] = []
         self.size = 0
+        self.fallback = 0
         self.views: list[dict] = []
         self.accessors: list[dict] = []
         self.animation_bytes = 0
+        self.meshopt = _meshopt() if meshopt else None
 
-    def view(self, data: bytes, target: int | None = None, animation: bool = False) -> int:
+    def _append(self, data: bytes) -> int:
         pad = (-self.size) % 4
         if pad:
             self.chunks.append(b"\0" * pad)
             self.size += pad
-        v = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
-        if target is not None:
-            v["target"] = target
+        offset = self.size
         self.chunks.append(data)
         self.size += len(data)
-        self.views.append(v)
+        return offset
+
+    def view(self, array: np.ndarray, target: int | None = None, animation: bool = False) -> int:
+        data = array.tobytes()
+        if self.meshopt is not None:
+            if target == _ELEMENT_ARRAY_BUFFER:
+                rows, mode = array.reshape(-1), "TRIANGLES"
+                packed = self.meshopt.encode_gltf_buffer(rows.astype(np.uint32), mode)
+            else:
+                rows, mode = array.reshape(array.shape[0], -1), "ATTRIBUTES"
+                packed = self.meshopt.encode_gltf_buffer(rows, mode)
+            self.fallback += (-self.fallback) % 4
+            v = {"buffer": 1, "byteOffset": self.fallback, "byteLength": len(data),
+                 "extensions": {"EXT_meshopt_compression": {
+                     "buffer": 0, "byteOffset": self._append(packed), "byteLength": len(packed),
+                     "byteStride": rows.nbytes // rows.shape[0], "count": rows.shape[0], "mode": mode}}}
+            self.fallback += len(data)
+            stored = len(packed)
+        else:
+            v = {"buffer": 0, "byteOffset": self._append(data), "byteLength": len(data)}
+            stored = len(data)
         if animation:
-            self.animation_bytes += len(data)
+            self.animation_bytes += stored
+        if target is not None:
+            v["target"] = target
+        self.views.append(v)
         return len(self.views) - 1
 
     def accessor(self, array: np.ndarray, component: int, width: int, target: int | None = None,
                  normalized: bool = False, bounds: bool = False, animation: bool = False) -> int:
         a = np.ascontiguousarray(array)
-        acc = {"bufferView": self.view(a.tobytes(), target, animation), "componentType": component,
+        acc = {"bufferView": self.view(a.reshape(-1, width), target, animation), "componentType": component,
                "count": int(a.size // width), "type": _TYPES[width]}
         if normalized:
             acc["normalized"] = True
@@ -114,8 +140,53 @@ class _Buffer:
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
+    def packed_accessors(self, specs: list[tuple]) -> int:
+        """Accessors for ``specs`` ``(array, component, width, normalized, bounds)``, in order, the
+        arrays of one component type and width sharing one view (fewer views: less JSON, longer
+        runs for meshopt). Returns the index of the first."""
+        first = len(self.accessors)
+        groups: dict[tuple, list[int]] = {}
+        for i, (_, comp, width, _, _) in enumerate(specs):
+            groups.setdefault((comp, width), []).append(i)
+        placed = {}
+        for (comp, width), members in groups.items():
+            arrays = [np.ascontiguousarray(specs[i][0]).reshape(-1, width) for i in members]
+            view = self.view(np.concatenate(arrays), animation=True)
+            offset = 0
+            for i, a in zip(members, arrays):
+                placed[i] = (view, offset)
+                offset += a.nbytes
+        for i, (array, comp, width, normalized, bounds) in enumerate(specs):
+            view, offset = placed[i]
+            a = np.ascontiguousarray(array).reshape(-1, width)
+            acc = {"bufferView": view, "componentType": comp, "count": int(a.shape[0]), "type": _TYPES[width]}
+            if offset:
+                acc["byteOffset"] = offset
+            if normalized:
+                acc["normalized"] = True
+            if bounds:
+                acc["min"] = [_num(x) for x in a.min(axis=0)]
+                acc["max"] = [_num(x) for x in a.max(axis=0)]
+            self.accessors.append(acc)
+        return first
+
     def data(self) -> bytes:
         return b"".join(self.chunks)
+
+    def buffers(self) -> list[dict]:
+        out = [{"byteLength": self.size}]
+        if self.meshopt is not None:
+            out.append({"byteLength": self.fallback, "extensions": {"EXT_meshopt_compression": {"fallback": True}}})
+        return out
+
+
+def _meshopt():
+    try:
+        import meshopt
+    except ImportError:
+        raise InvalidParameterError("meshopt compression needs the optional meshopt package: "
+                                    "pip install 'mocodec[meshopt]'") from None
+    return meshopt
 
 
 def _num(x):
@@ -167,11 +238,13 @@ def _rest_pose(keys: EngineKeys, offsets_m: np.ndarray):
     return pos, ends
 
 
-def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, generator: str = "mocodec") -> tuple[dict, bytes]:
+def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, meshopt: bool = False,
+                  generator: str = "mocodec") -> tuple[dict, bytes]:
     """The glTF JSON and its binary buffer for ``keys``. ``offsets_m (J, 3)``: the skeleton's
-    rest offsets in metres (the bind pose of the mesh)."""
+    rest offsets in metres (the bind pose of the mesh); ``meshopt``: animation data compressed
+    with EXT_meshopt_compression (needs the optional meshopt package)."""
     J = len(keys.names)
-    buf = _Buffer()
+    buf = _Buffer(meshopt)
     nodes = []
     for j in range(J):
         node = {"name": keys.names[j]}
@@ -201,12 +274,12 @@ def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, generator:
     if positions.shape[0]:
         joints = np.zeros((owner.size, 4), dtype=np.uint8 if J <= 256 else np.uint16)
         joints[:, 0] = owner
-        weights = np.zeros((owner.size, 4), dtype=np.float32)
-        weights[:, 0] = 1.0
+        weights = np.zeros((owner.size, 4), dtype=np.uint8)  # normalized: 255 = 1.0
+        weights[:, 0] = 255
         attributes = {
             "POSITION": buf.accessor(positions, _FLOAT, 3, _ARRAY_BUFFER, bounds=True),
             "JOINTS_0": buf.accessor(joints, _UBYTE if J <= 256 else _USHORT, 4, _ARRAY_BUFFER),
-            "WEIGHTS_0": buf.accessor(weights, _FLOAT, 4, _ARRAY_BUFFER),
+            "WEIGHTS_0": buf.accessor(weights, _UBYTE, 4, _ARRAY_BUFFER, normalized=True),
         }
         small = positions.shape[0] < 65536
         index_acc = buf.accessor(indices.astype(np.uint16 if small else np.uint32), _USHORT if small else _UINT, 1,
@@ -231,12 +304,13 @@ def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, generator:
     if meshes:
         doc["meshes"], doc["skins"], doc["materials"] = meshes, skins, materials
 
-    samplers, channels = [], []
+    samplers, channels, specs = [], [], []
     inputs: dict[bytes, int] = {}
     for track in keys.tracks:
         tb = track.times.astype(np.float32)
         if tb.tobytes() not in inputs:
-            inputs[tb.tobytes()] = buf.accessor(tb, _FLOAT, 1, bounds=True, animation=True)
+            inputs[tb.tobytes()] = len(specs)
+            specs.append((tb, _FLOAT, 1, False, True))
         C = track.values.shape[1]
         if track.interpolation == CUBICSPLINE:
             if track.shorts is not None:
@@ -245,12 +319,17 @@ def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, generator:
                 out = np.stack([track.in_tangents, track.values, track.out_tangents], axis=1).astype(np.float32)
         else:
             out = track.shorts if track.shorts is not None else track.values.astype(np.float32)
+        output = len(specs)
         if track.shorts is not None:
-            output = buf.accessor(out.astype(np.int16), _SHORT, C, normalized=True, animation=True)
+            specs.append((out.astype(np.int16), _SHORT, C, True, False))
         else:
-            output = buf.accessor(out.astype(np.float32), _FLOAT, C, animation=True)
+            specs.append((out.astype(np.float32), _FLOAT, C, False, False))
         samplers.append({"input": inputs[tb.tobytes()], "output": output, "interpolation": track.interpolation})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": track.joint, "path": track.path}})
+    first = buf.packed_accessors(specs)
+    for s in samplers:
+        s["input"] += first
+        s["output"] += first
     doc["animations"] = [{
         "name": name, "samplers": samplers, "channels": channels,
         "extras": {"mocodec": {
@@ -262,15 +341,18 @@ def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, generator:
     data = buf.data()
     doc["accessors"] = buf.accessors
     doc["bufferViews"] = buf.views
-    doc["buffers"] = [{"byteLength": len(data)}]
+    doc["buffers"] = buf.buffers()
+    if meshopt:
+        doc["extensionsUsed"] = doc["extensionsRequired"] = ["EXT_meshopt_compression"]
     doc["_animation_bytes"] = buf.animation_bytes
     return doc, data
 
 
-def gltf_bytes(keys: EngineKeys, name: str, offsets_m: np.ndarray, binary: bool = True) -> tuple[bytes, int]:
+def gltf_bytes(keys: EngineKeys, name: str, offsets_m: np.ndarray, binary: bool = True,
+               meshopt: bool = False) -> tuple[bytes, int]:
     """The file's bytes (``.glb`` when ``binary``, else ``.gltf`` with an embedded buffer) and
-    the bytes of its animation data."""
-    doc, data = gltf_document(keys, name, offsets_m)
+    the bytes of its animation data (as stored: compressed with ``meshopt``)."""
+    doc, data = gltf_document(keys, name, offsets_m, meshopt)
     anim = doc.pop("_animation_bytes")
     if not binary:
         doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
@@ -290,19 +372,21 @@ def _binary_for(path) -> bool:
     return suffix == ".glb"
 
 
-def write_gltf(path, keys: EngineKeys, name: str, offsets_m: np.ndarray) -> tuple[int, int]:
+def write_gltf(path, keys: EngineKeys, name: str, offsets_m: np.ndarray, meshopt: bool = False) -> tuple[int, int]:
     """Write ``keys`` to ``path`` (.glb or .gltf, atomically); returns (file bytes, animation bytes)."""
-    data, anim = gltf_bytes(keys, name, offsets_m, _binary_for(path))
+    data, anim = gltf_bytes(keys, name, offsets_m, _binary_for(path), meshopt)
     with atomic_writer(path, "wb") as f:
         f.write(data)
     return len(data), anim
 
 
 def export_clip(clip, path, max_error_mm: float = 0.1, interpolation: str = "auto",
-                shell_mm: float = ACL_SHELL_MM) -> Exported:
+                shell_mm: float = ACL_SHELL_MM, meshopt: bool = False) -> Exported:
     """Export ``clip`` to ``path`` (.glb or .gltf) so that an engine plays it within ``max_error_mm``.
 
-    ``interpolation``: ``"linear"``, ``"cubicspline"`` or ``"auto"`` (both; the smaller file is kept).
+    ``interpolation``: ``"linear"``, ``"cubicspline"`` or ``"auto"`` (both; the smaller file is
+    kept). ``meshopt``: compress the animation data with EXT_meshopt_compression (lossless here;
+    three.js, Babylon.js and gltfpack read it, not every engine does; needs ``mocodec[meshopt]``).
     """
     binary = _binary_for(path)
     choice = str(interpolation).lower()
@@ -314,7 +398,7 @@ def export_clip(clip, path, max_error_mm: float = 0.1, interpolation: str = "aut
     best, tried = None, {}
     for kind in kinds:
         keys = engine_keys(clip, max_error_mm, kind, shell_mm)
-        data, anim = gltf_bytes(keys, name, offsets, binary)
+        data, anim = gltf_bytes(keys, name, offsets, binary, meshopt)
         tried[keys.interpolation] = len(data)
         if best is None or len(data) < len(best[1]):
             best = (keys, data, anim)
