@@ -401,35 +401,39 @@ class _Channel:
             self.stored_short = short_values(self.short_ints)
             err = _rotation_error(self.stored_short, src).max(axis=0)
             self.shorts = err <= 0.25 * tol
+        self.S = np.where(self.shorts[None, :, None], self.stored_short, self.stored_f32) if path == "rotation" \
+            else self.stored_f32
         self.keys = np.zeros((T, J), dtype=bool)
         self.keys[0, self.on] = True
         self.keys[-1, self.on] = True
         self.IN = np.zeros((T, J, C))
         self.OUT = np.zeros((T, J, C))
 
-    @property
-    def stored(self) -> np.ndarray:
-        if self.stored_short is None or not self.shorts.any():
-            return self.stored_f32
-        return np.where(self.shorts[None, :, None], self.stored_short, self.stored_f32)
+    def use_float32(self, joints) -> None:
+        """Store these joints' rotations as float32 from now on (their shorts were too coarse)."""
+        self.shorts[joints] = False
+        self.S[:, joints] = self.stored_f32[:, joints]
 
-    def fit_tangents(self) -> None:
+    def fit_tangents(self, cols=None) -> None:
         """Per segment between keys, the out- and in-tangent that fit the source frames inside
         it best (least squares, a small pull towards the chord keeps short segments defined);
-        stored float32 (or as shorts when they fit in [-1, 1] and the joint stores shorts)."""
+        stored float32 (or as shorts when they fit in [-1, 1] and the joint stores shorts).
+        ``cols``: only these joints (default: every keyed one)."""
         if self.interpolation != CUBICSPLINE:
             return
+        cols = np.nonzero(self.on)[0] if cols is None else cols
         p = self.p
-        T, J, C = self.src.shape
-        S = self.stored
+        T, C = self.src.shape[0], self.C
+        J = cols.size
+        keys = self.keys[:, cols]
+        S = self.S[:, cols]
+        src = self.src[:, cols]
         idx = np.arange(T)[:, None]
-        last = np.maximum.accumulate(np.where(self.keys, idx, -1), axis=0)
-        nxt = np.minimum.accumulate(np.where(self.keys, idx, T)[::-1], axis=0)[::-1]
-        inner = (~self.keys) & (last >= 0) & (nxt < T) & self.on[None, :]
-        jj = np.broadcast_to(np.arange(J), (T, J))
-        a, b = last[inner], nxt[inner]
-        j = jj[inner]
-        t = np.broadcast_to(idx, (T, J))[inner]
+        last = np.maximum.accumulate(np.where(keys, idx, -1), axis=0)
+        nxt = np.minimum.accumulate(np.where(keys, idx, T)[::-1], axis=0)[::-1]
+        inner = (~keys) & (last >= 0) & (nxt < T)
+        t, j = np.nonzero(inner)
+        a, b = last[t, j], nxt[t, j]
         u = (p.sample_times[t] - p.sample_times[a]) / (p.sample_times[b] - p.sample_times[a])
         uu, uuu = u * u, u * u * u
         s1 = uuu - 2 * uu + u
@@ -444,79 +448,86 @@ class _Channel:
         A22 = np.bincount(seg, s3 * s3, n) + lam
         det = A11 * A22 - A12 * A12
         # every segment: (start frame, end frame, joint)
-        ka, kj = np.nonzero(self.keys & self.on[None, :])
-        order = np.lexsort((ka, kj))
-        ka, kj = ka[order], kj[order]
+        kj, ka = np.nonzero(keys.T)
         pair = kj[1:] == kj[:-1]
         sa, sb, sj = ka[:-1][pair], ka[1:][pair], kj[:-1][pair]
         sid = sj * T + sa
         td = p.key_times[sb] - p.key_times[sa]
-        self.IN[:] = 0.0
-        self.OUT[:] = 0.0
+        IN = np.zeros((T, J, C))
+        OUT = np.zeros((T, J, C))
         for c in range(C):
-            r = self.src[t, j, c] - s0 * S[a, j, c] - s2 * S[b, j, c]
-            d = (S[sb, sj, c] - S[sa, sj, c])
+            r = src[t, j, c] - s0 * S[a, j, c] - s2 * S[b, j, c]
+            d = S[sb, sj, c] - S[sa, sj, c]
             b1 = np.bincount(seg, s1 * r, n)[sid] + lam * d
             b2 = np.bincount(seg, s3 * r, n)[sid] + lam * d
-            c0 = (A22[sid] * b1 - A12[sid] * b2) / det[sid]
-            c1 = (A11[sid] * b2 - A12[sid] * b1) / det[sid]
-            self.OUT[sa, sj, c] = c0 / td
-            self.IN[sb, sj, c] = c1 / td
-        self._store_tangents()
-
-    def _store_tangents(self) -> None:
-        if self.path == "rotation" and self.shorts.any():
-            big = (np.abs(self.IN).max(axis=(0, 2)) > 1.0) | (np.abs(self.OUT).max(axis=(0, 2)) > 1.0)
-            self.shorts &= ~big  # a tangent outside [-1, 1] cannot be a normalized short
-        self.IN = _f32(self.IN)
-        self.OUT = _f32(self.OUT)
-        if self.path == "rotation" and self.shorts.any():
-            sh = self.shorts
-            self.IN[:, sh] = short_values(short_quantize(self.IN[:, sh]))
-            self.OUT[:, sh] = short_values(short_quantize(self.OUT[:, sh]))
-
-    def evaluate(self, dt=np.float64) -> np.ndarray:
-        p = self.p
-        return _evaluate(self.path, self.interpolation, self.keys, self.stored, self.IN, self.OUT,
-                         p.key_times, p.sample_times, dt)
-
-    def local_error(self) -> np.ndarray:
-        """``(T, J)``: angle (radians) or distance (metres) of the engine's value from the source."""
-        e = self.evaluate()
+            OUT[sa, sj, c] = (A22[sid] * b1 - A12[sid] * b2) / det[sid] / td
+            IN[sb, sj, c] = (A11[sid] * b2 - A12[sid] * b1) / det[sid] / td
         if self.path == "rotation":
-            return _rotation_error(e, self.src)
-        return np.linalg.norm(e - self.src, axis=-1)
+            # a tangent outside [-1, 1] cannot be a normalized short
+            big = (np.abs(IN).max(axis=(0, 2)) > 1.0) | (np.abs(OUT).max(axis=(0, 2)) > 1.0)
+            if (big & self.shorts[cols]).any():
+                self.use_float32(cols[big & self.shorts[cols]])
+        IN, OUT = _f32(IN), _f32(OUT)
+        sh = self.shorts[cols]
+        if sh.any():
+            IN[:, sh] = short_values(short_quantize(IN[:, sh]))
+            OUT[:, sh] = short_values(short_quantize(OUT[:, sh]))
+        self.IN[:, cols] = IN
+        self.OUT[:, cols] = OUT
+
+    def evaluate(self, dt=np.float64, cols=None) -> np.ndarray:
+        """The engine's values ``(T, J, C)`` (or of joints ``cols`` only), in dtype dt."""
+        p = self.p
+        if cols is None:
+            return _evaluate(self.path, self.interpolation, self.keys, self.S, self.IN, self.OUT,
+                             p.key_times, p.sample_times, dt)
+        return _evaluate(self.path, self.interpolation, self.keys[:, cols], self.S[:, cols], self.IN[:, cols],
+                         self.OUT[:, cols], p.key_times, p.sample_times, dt)
+
+    def local_error(self, cols=None) -> np.ndarray:
+        """``(T, J)``: angle (radians) or distance (metres) of the engine's value from the source."""
+        e = self.evaluate(cols=cols)
+        src = self.src if cols is None else self.src[:, cols]
+        if self.path == "rotation":
+            return _rotation_error(e, src)
+        return np.linalg.norm(e - src, axis=-1)
 
     def split(self) -> None:
         """Add keys until every joint's own channel error is within its tolerance: each round
-        keys the worst frame of every segment that breaks it."""
+        keys the worst frame of every segment that breaks it, on the joints still breaking it."""
+        active = np.nonzero(self.on)[0]
         for _ in range(_MAX_SPLITS):
-            self.fit_tangents()
-            err = self.local_error()
-            bad = (err > self.tol[None, :]) & self.on[None, :]
-            if not bad.any():
+            if active.size == 0:
                 return
-            at_key = bad & self.keys
+            self.fit_tangents(active)
+            err = self.local_error(active)
+            bad = err > self.tol[active][None, :]
+            still = bad.any(axis=0)
+            active, bad, err = active[still], bad[:, still], err[:, still]
+            if active.size == 0:
+                return
+            at_key = (bad & self.keys[:, active]).any(axis=0)
             if at_key.any():  # the stored value itself is off: store float32 there
-                self.shorts[np.nonzero(at_key.any(axis=0))[0]] = False
+                self.use_float32(active[at_key])
                 continue
-            self.add_worst(bad, err)
+            self.add_worst(active, bad, err)
         raise AssertionError("key splitting did not converge")  # every frame a key always passes
 
-    def add_worst(self, bad, err) -> None:
+    def add_worst(self, cols, bad, err) -> None:
         T = self.keys.shape[0]
+        keys = self.keys[:, cols]
         t, j = np.nonzero(bad)
-        last = np.maximum.accumulate(np.where(self.keys, np.arange(T)[:, None], -1), axis=0)
+        last = np.maximum.accumulate(np.where(keys, np.arange(T)[:, None], -1), axis=0)
         seg = j * T + last[t, j]
         order = np.lexsort((-err[t, j], seg))
         first = np.ones(order.size, dtype=bool)
         first[1:] = seg[order][1:] != seg[order][:-1]
         pick = order[first]
-        self.keys[t[pick], j[pick]] = True
+        self.keys[t[pick], cols[j[pick]]] = True
 
     def tracks(self) -> list[Track]:
         out = []
-        S = self.stored
+        S = self.S
         cubic = self.interpolation == CUBICSPLINE
         for j in np.nonzero(self.on)[0]:
             frames = np.nonzero(self.keys[:, j])[0]
@@ -614,7 +625,7 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
                 raise InvalidParameterError(
                     f"a bound of {p.bound * 1000:g} mm is below what float32 keys can hold for this clip "
                     f"({worst.max() * 1000:.3g} mm with every frame a key at {p.vertex_names[bad_v[0]]}); use a larger bound")
-            rot.shorts[joints] = False
+            rot.use_float32(joints)
             rot.fit_tangents()
             continue
         use_r = ~stuck & (br >= bt)
@@ -670,7 +681,7 @@ def raw_keys(clip, shell_mm: float = ACL_SHELL_MM) -> EngineKeys:
     tr = _Channel(p, "translation", LINEAR, np.zeros(p.J))
     rot.on[:] = True
     tr.on[:] = clip.skeleton.has_position
-    rot.shorts[:] = False
+    rot.use_float32(np.arange(p.J))
     rot.keys[:] = rot.on[None, :]
     tr.keys[:] = tr.on[None, :]
     e64, e32 = _errors(p, rot, tr)
