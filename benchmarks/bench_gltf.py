@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="mocodec-bench-gltf-") as d:
         folder = Path(d)
-        export_s = browser_s = 0.0
+        export_s = 0.0
         for n, (set_name, path) in enumerate(clips):
             t0 = time.perf_counter()
             clip = load_clip(path)
@@ -87,12 +87,12 @@ def main(argv=None) -> int:
                                          emulated_mm=e.keys.reached_mm, keys=e.keys.key_count, clip_obj=clip,
                                          keys_obj=e.keys))
             export_s += time.perf_counter() - t0
-            t0 = time.perf_counter()
-            if not reason:
-                measure([r for r in rows if r.get("clip_obj") is clip])
-            for r in rows:
-                r.pop("clip_obj", None), r.pop("keys_obj", None)
-            browser_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if not reason:
+            measure(rows)
+        for r in rows:
+            r.pop("clip_obj", None), r.pop("keys_obj", None)
+        browser_s = time.perf_counter() - t0
     print(f"{len(clips)} clips ({', '.join(f'{k} {sum(1 for s, _ in clips if s == k)}' for k in SETS)}), "
           f"export {export_s:.0f} s" + ("" if reason else f", three.js and validator {browser_s:.0f} s"))
     summarize(rows, bounds, compressions, measured=not reason)
@@ -107,9 +107,8 @@ def main(argv=None) -> int:
 
 
 def measure(rows) -> None:
-    """Play one clip's files in three.js and validate them: fills threejs_mm and validator counts."""
-    sampled = threejs.sample([r["file"] for r in rows])
-    for r, s in zip(rows, sampled):
+    """Play every file in three.js (one browser) and validate it: fills threejs_mm and the counts."""
+    for r, s in zip(rows, threejs.sample_iter([r["file"] for r in rows])):
         k = r["keys_obj"]
         J = len(k.names)
         m, p = s.of(range(J + len(k.end_site_parents)))

@@ -1,7 +1,8 @@
 // Drive Debian's chromium headless (playwright-core, no browser download) through the sampling
-// page for each file, and print one JSON line per file: the page's result plus any console
-// errors. Usage: node sample.js BASE_URL FILE_URL... (FILE_URL relative to BASE_URL; a FILE_URL
-// may end in "#fps=HZ&frames=N" for files without mocodec's extras).
+// page (one page, three.js loaded once) for each file, and print one JSON line per file as soon
+// as it is done: the page's result plus any console errors since the previous file.
+// Usage: node sample.js BASE_URL FILE_URL... (FILE_URL relative to BASE_URL; a FILE_URL may end
+// in "#fps=HZ&frames=N" for files without mocodec's extras).
 // Environment: MOCODEC_CHROMIUM (default /usr/bin/chromium), MOCODEC_TIMEOUT_MS (default 120000).
 "use strict";
 const fs = require("fs");
@@ -25,21 +26,25 @@ const FLAGS = [
     args: FLAGS,
   });
   try {
+    const page = context.pages()[0] || await context.newPage();
+    page.setDefaultTimeout(timeout);
+    let problems = [];
+    page.on("console", (m) => { if (m.type() === "error") problems.push(m.text()); });
+    page.on("pageerror", (e) => problems.push(String(e)));
+    page.on("requestfailed", (r) => problems.push(`request failed: ${r.url()}`));
+    await page.goto(new URL("harness/sample.html", base).href);
+    await page.waitForFunction(() => window.__ready === true);
     for (const file of files) {
-      const page = await context.newPage();
-      const problems = [];
-      page.on("console", (m) => { if (m.type() === "error") problems.push(m.text()); });
-      page.on("pageerror", (e) => problems.push(String(e)));
-      page.on("requestfailed", (r) => problems.push(`request failed: ${r.url()}`));
       const [name, extra] = file.split("#");
-      const query = `file=${encodeURIComponent(new URL(name, base).href)}${extra ? "&" + extra : ""}`;
-      await page.goto(new URL(`harness/sample.html?${query}`, base).href);
-      await page.waitForFunction(() => window.__mocodec !== undefined, null, { timeout });
-      const result = await page.evaluate(() => window.__mocodec);
+      const q = new URLSearchParams(extra || "");
+      const result = await page.evaluate(
+        ([u, f, n]) => window.sampleFile(u, f, n),
+        [new URL(name, base).href, q.get("fps"), q.get("frames")],
+      );
       result.file = file;
       result.console_errors = problems;
+      problems = [];
       process.stdout.write(JSON.stringify(result) + "\n");
-      await page.close();
     }
   } finally {
     await context.close();

@@ -92,10 +92,15 @@ class Sampled:
 
 
 def sample(files, timeout_s: float = 300.0, rates: dict | None = None) -> list[Sampled]:
-    """Play each glTF file in three.js (one browser for all) and return what it computed.
+    """Play each glTF file in three.js (one browser, one page for all) and return what it
+    computed. ``files``: paths in one folder; ``rates``: optional ``{path: (fps, frames)}`` for
+    files without mocodec's extras (other tools' output)."""
+    return list(sample_iter(files, timeout_s, rates))
 
-    ``files``: paths in one folder; ``rates``: optional ``{path: (fps, frames)}`` for files
-    without mocodec's extras (other tools' output)."""
+
+def sample_iter(files, timeout_s: float = 300.0, rates: dict | None = None):
+    """`sample`, yielding each file's `Sampled` as soon as the browser has it (a long list of
+    large clips need not sit in memory at once). ``timeout_s``: per file."""
     files = [Path(f) for f in files]
     folder = files[0].resolve().parent
     if any(f.resolve().parent != folder for f in files):
@@ -108,22 +113,30 @@ def sample(files, timeout_s: float = 300.0, rates: dict | None = None) -> list[S
             url += f"#fps={fps!r}&frames={int(frames)}"
         urls.append(url)
     env = {**os.environ, "MOCODEC_CHROMIUM": CHROMIUM, "MOCODEC_TIMEOUT_MS": str(int(timeout_s * 1000))}
-    with serve(folder) as base:
-        run = subprocess.run(["node", str(WEB / "sample.js"), base, *urls], cwd=WEB, env=env,
-                             capture_output=True, text=True, timeout=timeout_s * max(1, len(files)))
-    if run.returncode != 0:
-        raise RuntimeError(f"the browser harness failed: {run.stderr.strip()[-2000:]}")
-    out = []
-    for line in run.stdout.splitlines():
-        r = json.loads(line)
-        if not r.get("ok"):
-            raise RuntimeError(f"{r.get('file')}: the page failed: {r.get('error')}")
-        nodes = np.array(r["nodes"], dtype=np.int64)
-        world = np.frombuffer(base64.b64decode(r["world"]), dtype="<f8").reshape(r["frames"], nodes.size, 12)
-        matrices = np.swapaxes(world[..., :9].reshape(r["frames"], nodes.size, 3, 3), -1, -2)  # columns -> rows
-        out.append(Sampled(r["file"], nodes, r["names"], np.ascontiguousarray(matrices),
-                           np.ascontiguousarray(world[..., 9:]), float(r["fps"]), r["revision"], r["console_errors"]))
-    return out
+    with serve(folder) as base, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(["node", str(WEB / "sample.js"), base, *urls], cwd=WEB, env=env,
+                                stdout=subprocess.PIPE, stderr=err, text=True)
+        try:
+            for line in proc.stdout:
+                yield _parse(json.loads(line))
+            proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        if proc.returncode != 0:
+            err.seek(0)
+            raise RuntimeError(f"the browser harness failed: {err.read().strip()[-2000:]}")
+
+
+def _parse(r: dict) -> Sampled:
+    if not r.get("ok"):
+        raise RuntimeError(f"{r.get('file')}: the page failed: {r.get('error')}")
+    nodes = np.array(r["nodes"], dtype=np.int64)
+    world = np.frombuffer(base64.b64decode(r["world"]), dtype="<f8").reshape(r["frames"], nodes.size, 12)
+    matrices = np.swapaxes(world[..., :9].reshape(r["frames"], nodes.size, 3, 3), -1, -2)  # columns -> rows
+    return Sampled(r["file"], nodes, r["names"], np.ascontiguousarray(matrices), np.ascontiguousarray(world[..., 9:]),
+                   float(r["fps"]), r["revision"], r["console_errors"])
 
 
 def validate(files) -> list[dict]:

@@ -1,11 +1,12 @@
-// Load one glTF file with three.js's GLTFLoader, play its first animation with an
-// AnimationMixer, and record the world matrix of every node at the requested times.
+// Load a glTF file with three.js's GLTFLoader, play its first animation with an AnimationMixer,
+// and record the world matrix of every node at every source frame time.
 //
-// Page parameters: ?file=URL[&fps=HZ&frames=N]. Without fps/frames, the animation's
-// extras.mocodec (written by `mocodec export`) gives them; source frame k is at k / fps seconds.
-// The result is left in window.__mocodec: {ok, nodes: [glTF node indices], frames, fps,
+// window.sampleFile(url, fps, frames) resolves to {ok, nodes: [glTF node indices], frames, fps,
 // names: [node names], world: base64 of Float64Array (frames, nodes, 12): the 3x3 linear part
-// column by column, then the position}; or {ok: false, error}.
+// column by column, then the position}, or {ok: false, error}. Without fps/frames, the
+// animation's extras.mocodec (written by `mocodec export`) gives them; source frame k is at
+// k / fps seconds. Opened as sample.html?file=URL[&fps=HZ&frames=N], the page samples that file
+// and leaves the result in window.__mocodec. window.__ready is true once the module has loaded.
 import * as THREE from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
@@ -19,15 +20,14 @@ function base64(bytes) {
   return btoa(s);
 }
 
-async function run() {
-  const params = new URLSearchParams(location.search);
+async function sample(url, fpsGiven, framesGiven) {
   const loader = new GLTFLoader();
   loader.setMeshoptDecoder(MeshoptDecoder);
-  const gltf = await loader.loadAsync(params.get("file"));
+  const gltf = await loader.loadAsync(url);
   const animation = gltf.parser.json.animations?.[0];
   const info = animation?.extras?.mocodec ?? {};
-  const fps = Number(params.get("fps") ?? info.fps);
-  const frames = Number(params.get("frames") ?? info.frame_count);
+  const fps = Number(fpsGiven ?? info.fps);
+  const frames = Number(framesGiven ?? info.frame_count);
   if (!(fps > 0) || !(frames > 0)) throw new Error("no frame rate or frame count: give ?fps=&frames=");
 
   // every node of the file that three.js made an object for, by glTF index
@@ -67,7 +67,14 @@ async function run() {
   };
 }
 
-run().then(
-  (r) => { window.__mocodec = r; document.getElementById("status").textContent = "done"; },
-  (e) => { window.__mocodec = { ok: false, error: String(e && e.stack || e) }; },
-);
+window.sampleFile = (url, fps, frames) =>
+  sample(url, fps ?? undefined, frames ?? undefined).catch((e) => ({ ok: false, error: String(e && e.stack || e) }));
+window.__ready = true;
+
+const params = new URLSearchParams(location.search);
+if (params.get("file")) {
+  window.sampleFile(params.get("file"), params.get("fps"), params.get("frames")).then((r) => {
+    window.__mocodec = r;
+    document.getElementById("status").textContent = r.ok ? "done" : "failed";
+  });
+}
