@@ -42,7 +42,8 @@ INTERPOLATIONS = (LINEAR, CUBICSPLINE)
 
 # glTF's normalized signed short: value = max(c / 32767, -1); three.js multiplies by 1 / 32767
 SHORT_SCALE = 1.0 / 32767.0
-_SHARE = 0.5  # each joint's share of the bound before the whole-skeleton check adds keys
+_SHARE = 2.0  # each joint's share of the bound before the whole-skeleton check adds keys
+_SHORT_SHARE = 0.75  # normalized shorts where their rounding moves no point by more than this of the bound
 _MAX_SPLITS = 64
 _MAX_REPAIRS = 200
 
@@ -375,7 +376,7 @@ class _Channel:
     """Keys, stored values and tangents of one channel kind (rotation or translation) of every
     joint, as ``(T, J, ...)`` arrays: a key on frame t of joint j is ``keys[t, j]``."""
 
-    def __init__(self, problem: _Problem, path: str, interpolation: str, tol: np.ndarray):
+    def __init__(self, problem: _Problem, path: str, interpolation: str, tol: np.ndarray, short_tol=None):
         self.p = problem
         self.path = path
         self.interpolation = interpolation
@@ -400,7 +401,7 @@ class _Channel:
             self.short_ints = unit_shorts(src)
             self.stored_short = short_values(self.short_ints)
             err = _rotation_error(self.stored_short, src).max(axis=0)
-            self.shorts = err <= 0.25 * tol
+            self.shorts = err <= (0.25 * tol if short_tol is None else short_tol)
         self.S = np.where(self.shorts[None, :, None], self.stored_short, self.stored_f32) if path == "rotation" \
             else self.stored_f32
         self.keys = np.zeros((T, J), dtype=bool)
@@ -492,6 +493,26 @@ class _Channel:
             return _rotation_error(e, src)
         return np.linalg.norm(e - src, axis=-1)
 
+    def all_errors(self) -> np.ndarray:
+        """``(T, J)``: `local_error` of keyed joints, the distance from the node's value of others."""
+        err = np.empty(self.keys.shape)
+        on = np.nonzero(self.on)[0]
+        off = np.nonzero(~self.on)[0]
+        if on.size:
+            err[:, on] = self.local_error(on)
+        if off.size:
+            rest = np.broadcast_to(self.rest[off], self.src[:, off].shape)
+            err[:, off] = _rotation_error(rest, self.src[:, off]) if self.path == "rotation" else \
+                np.linalg.norm(rest - self.src[:, off], axis=-1)
+        return err
+
+    def add_keys(self, frames, joints) -> None:
+        """Key these (frame, joint) pairs; a joint without a track gets one (first and last frame)."""
+        new = np.unique(joints[~self.on[joints]])
+        self.on[new] = True
+        self.keys[0, new] = self.keys[-1, new] = True
+        self.keys[frames, joints] = True
+
     def split(self) -> None:
         """Add keys until every joint's own channel error is within its tolerance: each round
         keys the worst frame of every segment that breaks it, on the joints still breaking it."""
@@ -514,16 +535,9 @@ class _Channel:
         raise AssertionError("key splitting did not converge")  # every frame a key always passes
 
     def add_worst(self, cols, bad, err) -> None:
-        T = self.keys.shape[0]
-        keys = self.keys[:, cols]
         t, j = np.nonzero(bad)
-        last = np.maximum.accumulate(np.where(keys, np.arange(T)[:, None], -1), axis=0)
-        seg = j * T + last[t, j]
-        order = np.lexsort((-err[t, j], seg))
-        first = np.ones(order.size, dtype=bool)
-        first[1:] = seg[order][1:] != seg[order][:-1]
-        pick = order[first]
-        self.keys[t[pick], cols[j[pick]]] = True
+        t, j, _ = _worst_per_segment(self.keys[:, cols], t, j, err[t, j])
+        self.keys[t, cols[j]] = True
 
     def tracks(self) -> list[Track]:
         out = []
@@ -595,6 +609,21 @@ def _errors(problem, rot: _Channel, tr: _Channel) -> tuple[np.ndarray, np.ndarra
     return e64, e32
 
 
+def _worst_per_segment(keys, t, j, score):
+    """Of candidate keys (frame t, joint j), the one with the largest score in each segment
+    between a joint's existing keys (keying one frame changes its neighbours' errors too)."""
+    if t.size == 0:
+        return t, j, score
+    T = keys.shape[0]
+    last = np.maximum.accumulate(np.where(keys, np.arange(T)[:, None], -1), axis=0)
+    seg = j * T + last[t, j]
+    order = np.lexsort((-score, seg))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = seg[order][1:] != seg[order][:-1]
+    pick = order[first]
+    return t[pick], j[pick], score[pick]
+
+
 def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
     """Add keys where the whole skeleton breaks the bound: for every point over it, the channel
     above it (its joint's or an ancestor's) whose own error is the largest share of its
@@ -607,10 +636,8 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
         bad_t, bad_v = np.nonzero(worst > limit)
         if bad_t.size == 0:
             return e64, e32
-        ratio_r = rot.local_error() / rot.tol[None, :]
-        ratio_t = tr.local_error() / np.maximum(tr.tol[None, :], 1e-300)
-        ratio_r = np.where(rot.on[None, :] & ~rot.keys, ratio_r, -1.0)
-        ratio_t = np.where(tr.on[None, :] & ~tr.keys, ratio_t, -1.0)
+        ratio_r = np.where(rot.keys, -1.0, rot.all_errors() / rot.tol[None, :])
+        ratio_t = np.where(tr.keys, -1.0, tr.all_errors() / np.maximum(tr.tol[None, :], 1e-300))
         anc = p.ancestors[p.vertex_joint[bad_v]]  # (M, J)
         cand_r = np.where(anc, ratio_r[bad_t], -1.0)
         cand_t = np.where(anc, ratio_t[bad_t], -1.0)
@@ -630,15 +657,17 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
             continue
         use_r = ~stuck & (br >= bt)
         use_t = ~stuck & ~use_r
-        rot.keys[bad_t[use_r], jr[use_r]] = True
-        tr.keys[bad_t[use_t], jt[use_t]] = True
+        over = worst[bad_t, bad_v]
+        for ch, use, j in ((rot, use_r, jr), (tr, use_t, jt)):
+            t, jj, o = _worst_per_segment(ch.keys, bad_t[use], j[use], over[use])
+            ch.add_keys(t, jj)
         rot.fit_tangents()
         tr.fit_tangents()
     raise AssertionError("repair did not converge")
 
 
 def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, shell_mm: float = ACL_SHELL_MM,
-                share: float = _SHARE) -> EngineKeys:
+                share: float = _SHARE, short_share: float = _SHORT_SHARE) -> EngineKeys:
     """Keys for an engine that plays ``clip`` within ``max_error_mm`` (see the module docstring).
 
     Args:
@@ -653,14 +682,14 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
     for what, v in (("max_error", max_error_mm), ("shell distance", shell_mm)):
         if not np.isfinite(v) or v <= 0:
             raise InvalidParameterError(f"{what} must be a positive number of millimetres, got {v!r}")
-    if not (0 < share <= 1):
-        raise InvalidParameterError(f"share must be in (0, 1], got {share!r}")
+    if not (np.isfinite(share) and share > 0):
+        raise InvalidParameterError(f"share must be a positive number, got {share!r}")
     p = _Problem(clip, max_error_mm, shell_mm)
     if p.T < 2:
         interpolation = LINEAR  # a cubic spline needs two keys
     tol_r = share * p.bound / p.levers
     tol_t = np.full(p.J, share * p.bound)
-    rot = _Channel(p, "rotation", interpolation, tol_r)
+    rot = _Channel(p, "rotation", interpolation, tol_r, short_share * p.bound / p.levers)
     tr = _Channel(p, "translation", interpolation, tol_t)
     if not rot.on.any() and not tr.on.any():
         # a still clip: one track keeps the animation's length (the root's rotation, two keys)

@@ -112,7 +112,7 @@ def test_a_still_clip_keeps_its_length_with_one_two_key_track():
     keys = engine_keys(_still_clip(), 0.1, LINEAR)
     assert len(keys.tracks) == 1 and keys.tracks[0].key_count == 2
     assert keys.tracks[0].times[-1] == np.float32(9 / 30)
-    assert keys.reached_mm < 1e-3
+    assert keys.reached_mm <= 0.1
 
 
 def test_a_moving_joint_gets_a_track_and_a_still_one_none():
