@@ -697,8 +697,32 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
         rot.keys[0, 0] = rot.keys[-1, 0] = True
     rot.split()
     tr.split()
+    _repair(p, rot, tr)
+    if _key_dense_tracks(p, rot, tr):  # the check again: errors need not add up monotonically
+        rot.fit_tangents()
+        tr.fit_tangents()
     e64, e32 = _repair(p, rot, tr)
     return _result(p, rot, tr, interpolation, e64, e32)
+
+
+def _key_dense_tracks(p: _Problem, rot: _Channel, tr: _Channel) -> bool:
+    """Key every frame of the tracks where that is smaller: their key times are then one list
+    shared by all of them (4 bytes a frame once) instead of 4 bytes a key each. Returns whether
+    any track changed."""
+    cubic = rot.interpolation == CUBICSPLINE
+    tracks = []  # (bytes saved by going dense, channel, joint)
+    for ch in (rot, tr):
+        for j in np.nonzero(ch.on)[0]:
+            per = ch.C * (2 if ch.shorts[j] else 4) * (3 if cubic else 1)
+            k = int(ch.keys[:, j].sum())
+            tracks.append((4 * k - per * (p.T - k), ch, j))
+    gain = [t for t in tracks if t[0] > 0]
+    already = any(int(ch.keys[:, j].sum()) == p.T for _, ch, j in tracks)
+    if not gain or (not already and sum(g for g, _, _ in gain) <= 4 * p.T):
+        return False
+    for _, ch, j in gain:
+        ch.keys[:, j] = True
+    return True
 
 
 def raw_keys(clip, shell_mm: float = ACL_SHELL_MM) -> EngineKeys:
