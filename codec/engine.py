@@ -186,25 +186,29 @@ def unit_shorts(q: np.ndarray) -> np.ndarray:
 
 def _slerp_flat(q0, q1, t, dt):
     """three.js `Quaternion.slerpFlat` on ``(..., 4)`` arrays, in dtype ``dt``."""
-    x0, y0, z0, w0 = (q0[..., k] for k in range(4))
-    x1, y1, z1, w1 = (q1[..., k] for k in range(4))
+    x0, y0, z0, w0 = np.moveaxis(q0, -1, 0).copy()  # contiguous components
+    x1, y1, z1, w1 = np.moveaxis(q1, -1, 0).copy()
     same = (x0 == x1) & (y0 == y1) & (z0 == z1) & (w0 == w1)
     dot = x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1
-    sign = np.where(dot < 0, dt(-1), dt(1))
-    x1, y1, z1, w1, dot = x1 * sign, y1 * sign, z1 * sign, w1 * sign, dot * sign
+    neg = dot < 0
+    for c in (x1, y1, z1, w1, dot):
+        np.negative(c, out=c, where=neg)
     s = dt(1) - t
+    t = np.array(t, dtype=dt, copy=True)
     slerp = dot < dt(0.9995)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        theta = np.arccos(np.where(slerp, dot, dt(0)))
+    i = np.nonzero(slerp)
+    if i[0].size:
+        theta = np.arccos(dot[i])
         sin = np.sin(theta)
-        s_sl = np.sin(s * theta) / sin
-        t_sl = np.sin(t * theta) / sin
-    s = np.where(slerp, s_sl, s)
-    t = np.where(slerp, t_sl, t)
-    out = np.stack([x0 * s + x1 * t, y0 * s + y1 * t, z0 * s + z1 * t, w0 * s + w1 * t], axis=-1)
-    x, y, z, w = (out[..., k] for k in range(4))
-    f = dt(1) / np.sqrt(x * x + y * y + z * z + w * w)
-    out = np.where((slerp | same)[..., None], out, out * f[..., None])
+        s[i] = np.sin(s[i] * theta) / sin
+        t[i] = np.sin(t[i] * theta) / sin
+    x, y, z, w = x0 * s + x1 * t, y0 * s + y1 * t, z0 * s + z1 * t, w0 * s + w1 * t
+    lerp = ~slerp & ~same
+    if lerp.any():
+        f = dt(1) / np.sqrt(x * x + y * y + z * z + w * w)
+        for c in (x, y, z, w):
+            np.multiply(c, f, out=c, where=lerp)
+    out = np.stack([x, y, z, w], axis=-1)
     return np.where(same[..., None], q0, out)
 
 
@@ -285,35 +289,50 @@ def _evaluate(path, interpolation, keys, S, IN, OUT, key_times, sample_times, dt
 
 def _compose_world(parents, levels, rot, tr, dt):
     """World matrices ``(T, J, 3, 3)`` and positions ``(T, J, 3)`` as three.js's
-    `Matrix4.compose` and `multiplyMatrices` make them (non-unit quaternions included)."""
-    x, y, z, w = (rot[..., k] for k in range(4))
+    `Matrix4.compose` and `multiplyMatrices` make them (non-unit quaternions included).
+
+    Computed on component-major, joint-major arrays ``(3, 3, J, T)`` (gathering parents along a
+    leading axis moves contiguous rows); returned as views in the usual layout."""
+    x, y, z, w = np.moveaxis(rot, (-1, 1), (0, 1)).copy()  # (J, T) each
     x2, y2, z2 = x + x, y + y, z + z
     xx, xy, xz = x * x2, x * y2, x * z2
     yy, yz, zz = y * y2, y * z2, z * z2
     wx, wy, wz = w * x2, w * y2, w * z2
     one = dt(1)
-    m = np.empty(rot.shape[:-1] + (3, 3), dtype=dt)
-    m[..., 0, 0] = one - (yy + zz)
-    m[..., 1, 0] = xy + wz
-    m[..., 2, 0] = xz - wy
-    m[..., 0, 1] = xy - wz
-    m[..., 1, 1] = one - (xx + zz)
-    m[..., 2, 1] = yz + wx
-    m[..., 0, 2] = xz + wy
-    m[..., 1, 2] = yz - wx
-    m[..., 2, 2] = one - (xx + yy)
+    m = np.empty((3, 3) + x.shape, dtype=dt)
+    m[0, 0] = one - (yy + zz)
+    m[1, 0] = xy + wz
+    m[2, 0] = xz - wy
+    m[0, 1] = xy - wz
+    m[1, 1] = one - (xx + zz)
+    m[2, 1] = yz + wx
+    m[0, 2] = xz + wy
+    m[1, 2] = yz - wx
+    m[2, 2] = one - (xx + yy)
+    t = np.moveaxis(tr, (-1, 1), (0, 1)).copy()  # (3, J, T)
     wm = np.empty_like(m)
-    wp = np.empty_like(tr)
+    wp = np.empty_like(t)
     for level in levels:
         par = parents[level]
         if par[0] < 0:
-            wm[:, level] = m[:, level]
-            wp[:, level] = tr[:, level]
+            wm[:, :, level] = m[:, :, level]
+            wp[:, level] = t[:, level]
             continue
-        pm = wm[:, par]
-        wm[:, level] = pm @ m[:, level]
-        wp[:, level] = (pm @ tr[:, level, :, None])[..., 0] + wp[:, par]
-    return wm, wp
+        pm = wm[:, :, par]
+        ml = m[:, :, level]
+        tl = t[:, level]
+        for r in range(3):
+            for c in range(3):
+                wm[r, c, level] = pm[r, 0] * ml[0, c] + pm[r, 1] * ml[1, c] + pm[r, 2] * ml[2, c]
+            wp[r, level] = pm[r, 0] * tl[0] + pm[r, 1] * tl[1] + pm[r, 2] * tl[2] + wp[r, par]
+    return np.moveaxis(wm, (0, 1, 2), (2, 3, 1)), np.moveaxis(wp, (0, 1), (2, 1))
+
+
+def _matvec(a, v):
+    out = np.empty(np.broadcast_shapes(a.shape[:-1], v.shape), dtype=a.dtype)
+    for r in range(3):
+        out[..., r] = a[..., r, 0] * v[..., 0] + a[..., r, 1] * v[..., 1] + a[..., r, 2] * v[..., 2]
+    return out
 
 
 # -- the problem, set up once ----------------------------------------------------------------------
@@ -479,11 +498,13 @@ class _Channel:
     def evaluate(self, dt=np.float64, cols=None) -> np.ndarray:
         """The engine's values ``(T, J, C)`` (or of joints ``cols`` only), in dtype dt."""
         p = self.p
+        cubic = self.interpolation == CUBICSPLINE
         if cols is None:
             return _evaluate(self.path, self.interpolation, self.keys, self.S, self.IN, self.OUT,
                              p.key_times, p.sample_times, dt)
-        return _evaluate(self.path, self.interpolation, self.keys[:, cols], self.S[:, cols], self.IN[:, cols],
-                         self.OUT[:, cols], p.key_times, p.sample_times, dt)
+        return _evaluate(self.path, self.interpolation, self.keys[:, cols], self.S[:, cols],
+                         self.IN[:, cols] if cubic else None, self.OUT[:, cols] if cubic else None,
+                         p.key_times, p.sample_times, dt)
 
     def local_error(self, cols=None) -> np.ndarray:
         """``(T, J)``: angle (radians) or distance (metres) of the engine's value from the source."""
@@ -493,13 +514,19 @@ class _Channel:
             return _rotation_error(e, src)
         return np.linalg.norm(e - src, axis=-1)
 
-    def all_errors(self) -> np.ndarray:
-        """``(T, J)``: `local_error` of keyed joints, the distance from the node's value of others."""
+    def all_errors(self, values=None) -> np.ndarray:
+        """``(T, J)``: `local_error` of keyed joints (from their engine ``values`` when given), the
+        distance from the node's value of the others."""
         err = np.empty(self.keys.shape)
         on = np.nonzero(self.on)[0]
         off = np.nonzero(~self.on)[0]
         if on.size:
-            err[:, on] = self.local_error(on)
+            if values is None:
+                err[:, on] = self.local_error(on)
+            elif self.path == "rotation":
+                err[:, on] = _rotation_error(values, self.src[:, on])
+            else:
+                err[:, on] = np.linalg.norm(values - self.src[:, on], axis=-1)
         if off.size:
             rest = np.broadcast_to(self.rest[off], self.src[:, off].shape)
             err[:, off] = _rotation_error(rest, self.src[:, off]) if self.path == "rotation" else \
@@ -572,13 +599,17 @@ def _rotation_error(q, ref) -> np.ndarray:
 # -- the whole skeleton, as the engine computes it -------------------------------------------------
 
 def _local_motion(problem, rot: _Channel, tr: _Channel, dt):
-    r = np.broadcast_to(rot.rest.astype(dt), rot.src.shape).copy()
-    t = np.broadcast_to(tr.rest.astype(dt), tr.src.shape).copy()
-    if rot.on.any():
-        r[:, rot.on] = rot.evaluate(dt)[:, rot.on]
-    if tr.on.any():
-        t[:, tr.on] = tr.evaluate(dt)[:, tr.on]
-    return r, t
+    """The engine's local rotations and translations ``(T, J, ...)`` in dtype dt, and the keyed
+    joints' values alone (for their channel errors)."""
+    out = []
+    for ch in (rot, tr):
+        full = np.broadcast_to(ch.rest.astype(dt), ch.src.shape).copy()
+        on = np.nonzero(ch.on)[0]
+        vals = ch.evaluate(dt, on) if on.size else None
+        if on.size:
+            full[:, on] = vals
+        out.append((full, vals))
+    return out
 
 
 def _point_errors(problem: _Problem, rot, tr, dt) -> np.ndarray:
@@ -588,7 +619,7 @@ def _point_errors(problem: _Problem, rot, tr, dt) -> np.ndarray:
     sk = p.skeleton
     wm, wp = _compose_world(sk.parents, sk.levels, rot.astype(dt), tr.astype(dt), dt)
     par = p.es_parents
-    end = (wm[:, par] @ p.es_offsets.astype(dt)[None, :, :, None])[..., 0] + wp[:, par]
+    end = _matvec(wm[:, par], p.es_offsets.astype(dt)[None]) + wp[:, par]
     return _world_errors(p, wm.astype(np.float64), wp.astype(np.float64), end.astype(np.float64))
 
 
@@ -602,11 +633,16 @@ def _world_errors(p: _Problem, wm, wp, end) -> np.ndarray:
     return np.concatenate([shell, np.sqrt(np.einsum("tjk,tjk->tj", de, de))], axis=1)
 
 
-def _errors(problem, rot: _Channel, tr: _Channel) -> tuple[np.ndarray, np.ndarray]:
-    """Point errors (metres) of three.js's arithmetic and of an all-float32 engine."""
-    e64 = _point_errors(problem, *_local_motion(problem, rot, tr, np.float64), np.float64)
-    e32 = _point_errors(problem, *_local_motion(problem, rot, tr, np.float32), np.float32)
-    return e64, e32
+def _errors(problem, rot: _Channel, tr: _Channel, float32: bool = True):
+    """Point errors (metres) of three.js's arithmetic and (unless not ``float32``; then None) of
+    an all-float32 engine, and the engine's float64 values of the keyed joints."""
+    (r, rv), (t, tv) = _local_motion(problem, rot, tr, np.float64)
+    e64 = _point_errors(problem, r, t, np.float64)
+    e32 = None
+    if float32:
+        (r, _), (t, _) = _local_motion(problem, rot, tr, np.float32)
+        e32 = _point_errors(problem, r, t, np.float32)
+    return e64, e32, (rv, tv)
 
 
 def _worst_per_segment(keys, t, j, score):
@@ -631,13 +667,17 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
     p = problem
     limit = p.bound * (1.0 - 1e-9)
     for _ in range(_MAX_REPAIRS):
-        e64, e32 = _errors(p, rot, tr)
-        worst = np.maximum(e64, e32)
+        # float64 (three.js) first; the float32 engine, a hair away, once float64 passes
+        e64, _, values = _errors(p, rot, tr, float32=False)
+        worst = e64
+        if not (e64 > limit).any():
+            e64, e32, values = _errors(p, rot, tr)
+            worst = np.maximum(e64, e32)
         bad_t, bad_v = np.nonzero(worst > limit)
         if bad_t.size == 0:
             return e64, e32
-        ratio_r = np.where(rot.keys, -1.0, rot.all_errors() / rot.tol[None, :])
-        ratio_t = np.where(tr.keys, -1.0, tr.all_errors() / np.maximum(tr.tol[None, :], 1e-300))
+        ratio_r = np.where(rot.keys, -1.0, rot.all_errors(values[0]) / rot.tol[None, :])
+        ratio_t = np.where(tr.keys, -1.0, tr.all_errors(values[1]) / np.maximum(tr.tol[None, :], 1e-300))
         anc = p.ancestors[p.vertex_joint[bad_v]]  # (M, J)
         cand_r = np.where(anc, ratio_r[bad_t], -1.0)
         cand_t = np.where(anc, ratio_t[bad_t], -1.0)
@@ -737,7 +777,7 @@ def raw_keys(clip, shell_mm: float = ACL_SHELL_MM) -> EngineKeys:
     rot.use_float32(np.arange(p.J))
     rot.keys[:] = rot.on[None, :]
     tr.keys[:] = tr.on[None, :]
-    e64, e32 = _errors(p, rot, tr)
+    e64, e32, _ = _errors(p, rot, tr)
     return _result(p, rot, tr, LINEAR, e64, e32, bound=max(e64.max(), e32.max()) * 1000.0)
 
 

@@ -14,7 +14,10 @@ What a file holds:
 - Lengths in metres (glTF's unit), the source's axes kept (BVH and ASF/AMC are Y-up, as glTF is).
 
 ``.glb`` is one binary file; ``.gltf`` is JSON with its buffer embedded as a base64 data URI
-(one file, written atomically like every output, a third larger than ``.glb``).
+(one file, written atomically like every output, a third larger than ``.glb``). With ``meshopt``
+every buffer view is stored compressed by EXT_meshopt_compression (attribute and triangle modes,
+no lossy filter, so the engine decodes exactly the values that were checked); the extension is
+required, so engines without a meshopt decoder cannot read such a file.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ class Exported:
     file_bytes: int
     animation_bytes: int
     tried: dict  # interpolation -> file bytes, for every interpolation tried
+    meshopt: bool = False
 
     def to_dict(self) -> dict:
         k = self.keys
@@ -71,6 +75,7 @@ class Exported:
             "reached_float32_mm": k.reached_float32_mm,
             "worst_point": k.worst_point,
             "worst_frame": k.worst_frame,
+            "meshopt": self.meshopt,
             "tried": self.tried,
         }
 
@@ -241,8 +246,8 @@ def _rest_pose(keys: EngineKeys, offsets_m: np.ndarray):
 def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, meshopt: bool = False,
                   generator: str = "mocodec") -> tuple[dict, bytes]:
     """The glTF JSON and its binary buffer for ``keys``. ``offsets_m (J, 3)``: the skeleton's
-    rest offsets in metres (the bind pose of the mesh); ``meshopt``: animation data compressed
-    with EXT_meshopt_compression (needs the optional meshopt package)."""
+    rest offsets in metres (the bind pose of the mesh); ``meshopt``: every view compressed with
+    EXT_meshopt_compression (needs the optional meshopt package)."""
     J = len(keys.names)
     buf = _Buffer(meshopt)
     nodes = []
@@ -405,7 +410,7 @@ def export_clip(clip, path, max_error_mm: float = 0.1, interpolation: str = "aut
     keys, data, anim = best
     with atomic_writer(path, "wb") as f:
         f.write(data)
-    return Exported(Path(path), keys, len(data), anim, tried)
+    return Exported(Path(path), keys, len(data), anim, tried, meshopt)
 
 
 def read_gltf(path) -> tuple[dict, bytes]:

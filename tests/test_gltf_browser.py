@@ -39,6 +39,12 @@ CLIPS = [
 ]
 BOUNDS = (0.1, 1.0, 10.0)
 INTERPOLATIONS = ("linear", "cubicspline")
+try:
+    import meshopt  # noqa: F401  (the optional extra; in the test extra, so CI has it)
+    MESHOPT = True
+except ImportError:
+    MESHOPT = False
+needs_meshopt = pytest.mark.skipif(not MESHOPT, reason="the meshopt package is not installed (pip install 'mocodec[meshopt]')")
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +72,11 @@ def played(web, tmp_path_factory):
             for interp in INTERPOLATIONS:
                 out = folder / f"{name}-{bound:g}mm-{interp}.glb"
                 jobs.append(((name, bound, interp), clip, export_clip(clip, out, bound, interp).keys, out))
+        if MESHOPT:
+            for interp in INTERPOLATIONS:
+                out = folder / f"{name}-1mm-{interp}-meshopt.glb"
+                jobs.append(((name, 1.0, interp + "+meshopt"), clip,
+                             export_clip(clip, out, 1.0, interp, meshopt=True).keys, out))
         raw = raw_keys(clip)
         out = folder / f"{name}-raw.glb"
         write_gltf(out, raw, clip.name, clip.skeleton.offsets * clip.unit.metres)
@@ -98,6 +109,13 @@ def test_three_js_plays_within_the_bound(played, name, bound, interp):
     assert np.abs(wm - m[:, :J]).max() < EMULATION_M
     assert np.abs(wp - p[:, :J]).max() < EMULATION_M
     assert err.max() == pytest.approx(keys.reached_mm, abs=1e-9)
+
+
+@needs_meshopt
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+@pytest.mark.parametrize("name", [c[0] for c in CLIPS])
+def test_three_js_plays_meshopt_files_within_the_bound(played, name, interp):
+    test_three_js_plays_within_the_bound(played, name, 1.0, interp + "+meshopt")
 
 
 @pytest.mark.parametrize("name", [c[0] for c in CLIPS])

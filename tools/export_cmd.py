@@ -39,7 +39,7 @@ def cmd_export(args) -> int:
     bound = parse_length_mm(args.max_error)
     clip = read_clip(args, src, args.clip)
     t = time.perf_counter()
-    result = export_clip(clip, out, bound, args.interpolation)
+    result = export_clip(clip, out, bound, args.interpolation, meshopt=args.meshopt)
     seconds = time.perf_counter() - t
     row = {"clip": clip.name, "input": str(src), **result.to_dict(), "export_seconds": seconds,
            "raw_animation_bytes": raw_animation_bytes(clip)}
@@ -83,6 +83,11 @@ def add_parser(sub) -> None:
     p.add_argument("--interpolation", choices=INTERPOLATION_CHOICES, default="auto",
                    help="glTF keyframe interpolation: linear (slerp/lerp), cubicspline (Hermite with tangents), "
                         "or auto: both, keeping the smaller file (default: auto)")
+    p.add_argument("--meshopt", action="store_true",
+                   help="compress the buffer with EXT_meshopt_compression (lossless here: the engine reads exactly "
+                        "the checked keys): about a third smaller; three.js, Babylon.js and gltfpack read it, not every "
+                        "engine does (default: off, core glTF 2.0 that every engine reads; needs pip install "
+                        "'mocodec[meshopt]')")
     p.add_argument("--json", action="store_true", help="print JSON")
     add_input_options(p)
     p.set_defaults(run=cmd_export)
