@@ -8,7 +8,9 @@ from pathlib import Path
 
 from ..codec.errors import InvalidParameterError
 from ..formats.atomic import refuse_overwrite_input
+from ..formats.container import Archive
 from ..formats.gltf import INTERPOLATION_CHOICES, SUFFIXES, export_clip
+from .codec_cmd import _pick_clip, is_container, parse_length_mm
 from .inputs import add_input_options, read_input
 
 __all__ = ["add_parser", "cmd_export", "read_clip"]
@@ -16,11 +18,7 @@ __all__ = ["add_parser", "cmd_export", "read_clip"]
 
 def read_clip(args, path, clip_name: str | None):
     """The clip to export: a .mch5 file's clip (decoded), or a mocap file as the project reads it."""
-    from .codec_cmd import _pick_clip, is_container
-
     if is_container(path):
-        from ..formats.container import Archive
-
         with Archive(path) as arc:
             return arc.decode(_pick_clip(arc, clip_name))
     if clip_name is not None:
@@ -29,8 +27,6 @@ def read_clip(args, path, clip_name: str | None):
 
 
 def cmd_export(args) -> int:
-    from .codec_cmd import parse_length_mm
-
     src, out = args.input, args.output
     if Path(out).suffix.lower() not in SUFFIXES:
         raise InvalidParameterError(f"{out}: the output must end in .glb (binary) or .gltf (JSON, buffer embedded)")
