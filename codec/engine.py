@@ -10,9 +10,9 @@ tangents, so that the motion evaluated exactly as the engine evaluates it is wit
 ``max_error_mm`` on ACL's shell metric (virtual vertices ``shell_mm`` along each joint's axes,
 object space) and on the world position of every joint and end site, at every source frame time.
 
-How: each joint gets a share of the bound by its lever (the farthest point below it, as the
-lossy codec budgets it), each channel is keyed by splitting its worst segment until its own error
-is within its share, then the whole skeleton is evaluated the way the engine does it and keys are
+How: each joint gets a share of the bound by its lever (the longest chain below it, as the lossy
+codec budgets it), each channel is keyed by splitting its worst segment until its own error is
+within its share, then the whole skeleton is evaluated the way the engine does it and keys are
 added where a frame breaks the bound. That check is exact to three.js's arithmetic (float32 key
 times and values, float64 interpolation and transforms: `QuaternionLinearInterpolant`'s slerpFlat,
 GLTFLoader's cubic interpolants, `Matrix4.compose`), and is run again with every operation in
@@ -263,12 +263,17 @@ def _evaluate(path, interpolation, keys, S, IN, OUT, key_times, sample_times, dt
     s = np.where(before, first[None, :], start)
     e = np.where(after | before, s, end)
     Sd = S.astype(dt)
-    v0 = Sd[s, jj]
-    v1 = Sd[e, jj]
-    t0 = key_times.astype(dt)[s]
-    t1 = key_times.astype(dt)[e]
-    t = np.broadcast_to(sample_times.astype(dt)[:, None], (T, J))
-    copy = before | after
+    cubic = interpolation == CUBICSPLINE
+    return _interpolate(path, interpolation, Sd[s, jj], Sd[e, jj],
+                        OUT.astype(dt)[s, jj] if cubic else None, IN.astype(dt)[e, jj] if cubic else None,
+                        key_times.astype(dt)[s], key_times.astype(dt)[e],
+                        np.broadcast_to(sample_times.astype(dt)[:, None], (T, J)), before | after, dt)
+
+
+def _interpolate(path, interpolation, v0, v1, out0, in1, t0, t1, t, copy, dt):
+    """One interpolant step as three.js takes it, for arrays of intervals: values ``v0``/``v1``
+    at the interval's keys (times ``t0``/``t1``), the out-tangent of the first and in-tangent of
+    the second (CUBICSPLINE), at time ``t``; ``copy`` marks samples outside the keys (v0 as is)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         td = t1 - t0
         alpha = np.where(copy, dt(0), (t - t0) / np.where(copy, dt(1), td))
@@ -279,9 +284,7 @@ def _evaluate(path, interpolation, keys, S, IN, OUT, key_times, sample_times, dt
             w1 = alpha[..., None]
             out = v0 * (dt(1) - w1) + v1 * w1
     else:
-        c0 = OUT.astype(dt)[s, jj] * td[..., None]
-        c1 = IN.astype(dt)[e, jj] * td[..., None]
-        out = _hermite(v0, c0, v1, c1, alpha, dt)
+        out = _hermite(v0, out0 * td[..., None], v1, in1 * td[..., None], alpha, dt)
         if path == "rotation":
             out = _normalize_quat(out, dt)
     return np.where(copy[..., None], v0, out)
@@ -416,7 +419,7 @@ class _Channel:
         self.stored_f32 = _f32(src)
         self.stored_short = None
         if path == "rotation":
-            # shorts where their rounding costs at most a quarter of the joint's share
+            # shorts where their rounding moves no point by more than short_tol times the lever
             self.short_ints = unit_shorts(src)
             self.stored_short = short_values(self.short_ints)
             err = _rotation_error(self.stored_short, src).max(axis=0)
@@ -713,8 +716,11 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
     Args:
         interpolation: ``"LINEAR"`` or ``"CUBICSPLINE"`` (every track).
         shell_mm: ACL's virtual-vertex distance (default 30 mm).
-        share: the fraction of the bound each joint's own channels get before the whole-skeleton
-            check (0 < share <= 1); the check adds keys wherever that was too much.
+        share: each joint's own channels may be off by this times the bound (per unit of lever
+            for rotations) before the whole-skeleton check, which then adds keys wherever the
+            chain adds up to more than the bound (default 2; measured best of 0.35 to 8).
+        short_share: rotations store as normalized shorts where rounding them moves no point
+            by more than this times the bound (default 0.75; measured best of 0.1 to 3).
     """
     interpolation = str(interpolation).upper()
     if interpolation not in INTERPOLATIONS:
@@ -810,35 +816,17 @@ def evaluate_tracks(keys: EngineKeys, sample_times: np.ndarray | None = None, fl
         times = track.times.astype(np.float64)
         i1 = np.searchsorted(times, ts, side="right")  # three.js: times[i1 - 1] <= t < times[i1]
         K = times.size
-        # one "joint" per sample: its interval's keys as frames 0 and 1 of a two-frame problem
+        copy = (i1 == 0) | (i1 >= K)
         s = np.clip(i1 - 1, 0, K - 1)
-        e = np.minimum(i1, K - 1)
-        out = _segment_values(track, s, e, times, ts, i1 == 0, i1 >= K, dt)
+        e = np.where(copy, s, np.minimum(i1, K - 1))
+        S = track.values.astype(dt)
+        cubic = track.interpolation == CUBICSPLINE
+        out = _interpolate(track.path, track.interpolation, S[s], S[e],
+                           track.out_tangents.astype(dt)[s] if cubic else None,
+                           track.in_tangents.astype(dt)[e] if cubic else None,
+                           times.astype(dt)[s], times.astype(dt)[e], ts.astype(dt), copy, dt)
         (rot if track.path == "rotation" else tr)[:, track.joint] = out
     return rot, tr
-
-
-def _segment_values(track: Track, s, e, times, ts, before, after, dt):
-    S = track.values.astype(dt)
-    copy = before | after
-    e = np.where(copy, s, e)
-    v0, v1 = S[s], S[e]
-    t0, t1 = times.astype(dt)[s], times.astype(dt)[e]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        td = t1 - t0
-        alpha = np.where(copy, dt(0), (ts.astype(dt) - t0) / np.where(copy, dt(1), td))
-    if track.interpolation == LINEAR:
-        if track.path == "rotation":
-            out = _slerp_flat(v0, v1, alpha, dt)
-        else:
-            out = v0 * (dt(1) - alpha[:, None]) + v1 * alpha[:, None]
-    else:
-        c0 = track.out_tangents.astype(dt)[s] * td[:, None]
-        c1 = track.in_tangents.astype(dt)[e] * td[:, None]
-        out = _hermite(v0, c0, v1, c1, alpha, dt)
-        if track.path == "rotation":
-            out = _normalize_quat(out, dt)
-    return np.where(copy[:, None], v0, out)
 
 
 def engine_error(clip, rotations: np.ndarray, translations_m: np.ndarray, shell_mm: float = ACL_SHELL_MM,

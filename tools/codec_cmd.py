@@ -20,7 +20,7 @@ from ..formats.load import find_mocap_files
 from .inputs import add_input_options, read_input
 from .parallel import ProgressBar
 
-__all__ = ["parse_length_mm", "add_parsers", "is_container", "container_info", "format_container_info"]
+__all__ = ["parse_length_mm", "add_parsers", "is_container", "pick_clip", "container_info", "format_container_info"]
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
@@ -141,7 +141,8 @@ def parse_frames(text: str | None):
     return a, b
 
 
-def _pick_clip(archive: Archive, name: str | None) -> str:
+def pick_clip(archive: Archive, name: str | None) -> str:
+    """The clip ``name``, or the archive's only clip; an error naming the choices otherwise."""
     if name is not None:
         return name
     if len(archive.names) == 1:
@@ -163,7 +164,7 @@ def cmd_decode(args) -> int:
     a, b = parse_frames(args.frames)
     t = time.perf_counter()
     with Archive(src) as arc:
-        name = _pick_clip(arc, args.clip)
+        name = pick_clip(arc, args.clip)
         clip = arc.decode(name, a, b)
     seconds = time.perf_counter() - t
     write_bvh(clip, out)

@@ -10,7 +10,7 @@ from ..codec.errors import InvalidParameterError
 from ..formats.atomic import refuse_overwrite_input
 from ..formats.container import Archive
 from ..formats.gltf import INTERPOLATION_CHOICES, SUFFIXES, export_clip
-from .codec_cmd import _pick_clip, is_container, parse_length_mm
+from .codec_cmd import pick_clip, is_container, parse_length_mm
 from .inputs import add_input_options, read_input
 
 __all__ = ["add_parser", "cmd_export", "read_clip"]
@@ -20,7 +20,7 @@ def read_clip(args, path, clip_name: str | None):
     """The clip to export: a .mch5 file's clip (decoded), or a mocap file as the project reads it."""
     if is_container(path):
         with Archive(path) as arc:
-            return arc.decode(_pick_clip(arc, clip_name))
+            return arc.decode(pick_clip(arc, clip_name))
     if clip_name is not None:
         raise InvalidParameterError(f"{path}: --clip applies to .mch5 files only (a mocap file holds one clip)")
     return read_input(args, path)
