@@ -399,6 +399,9 @@ class _Channel:
     joint, as ``(T, J, ...)`` arrays: a key on frame t of joint j is ``keys[t, j]``."""
 
     def __init__(self, problem: _Problem, path: str, interpolation: str, tol: np.ndarray, short_tol=None):
+        """``tol (J,)``: each joint's own error allowed (radians or metres); ``short_tol (J,)``:
+        rotations store as normalized shorts where rounding to them turns them by at most this
+        (None: float32 only)."""
         self.p = problem
         self.path = path
         self.interpolation = interpolation
@@ -419,11 +422,10 @@ class _Channel:
         self.stored_f32 = _f32(src)
         self.stored_short = None
         if path == "rotation":
-            # shorts where their rounding moves no point by more than short_tol times the lever
             self.short_ints = unit_shorts(src)
             self.stored_short = short_values(self.short_ints)
-            err = _rotation_error(self.stored_short, src).max(axis=0)
-            self.shorts = err <= (0.25 * tol if short_tol is None else short_tol)
+            if short_tol is not None:
+                self.shorts = _rotation_error(self.stored_short, src).max(axis=0) <= short_tol
         self.S = np.where(self.shorts[None, :, None], self.stored_short, self.stored_f32) if path == "rotation" \
             else self.stored_f32
         self.keys = np.zeros((T, J), dtype=bool)
@@ -780,7 +782,6 @@ def raw_keys(clip, shell_mm: float = ACL_SHELL_MM) -> EngineKeys:
     tr = _Channel(p, "translation", LINEAR, np.zeros(p.J))
     rot.on[:] = True
     tr.on[:] = clip.skeleton.has_position
-    rot.use_float32(np.arange(p.J))
     rot.keys[:] = rot.on[None, :]
     tr.keys[:] = tr.on[None, :]
     e64, e32, _ = _errors(p, rot, tr)
