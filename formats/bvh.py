@@ -13,7 +13,8 @@ Conventions (the common reading of the format, as Blender and MotionBuilder use 
 
 from __future__ import annotations
 
-import itertools
+import re
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -25,66 +26,63 @@ from ..codec.errors import InvalidClipError, ParseError
 from ..codec.kinematics import skeleton_height
 from ..codec.skeleton import POSITION_CHANNELS, ROTATION_CHANNELS, Skeleton
 from ..codec.units import Unit, guess_unit, parse_unit
-from ._text import read_text
+from ._text import (MAX_ABS, Chunk, check_frame_time, chunks, decode, first_bad_number, floats, iter_lines,
+                    line_count, parse_number, read_bytes)
 from .atomic import atomic_writer
 
 __all__ = ["read_bvh", "write_bvh"]
 
 _KNOWN_CHANNELS = set(ROTATION_CHANNELS + POSITION_CHANNELS)
+# the first line whose first token is MOTION (any case): where the hierarchy ends (a pattern
+# that starts with a line break lets the regex engine skip ahead fast)
+_MOTION = re.compile(rb"[\r\n][ \t\x0b\x0c]*MOTION(?![^ \t\r\n\x0b\x0c])", re.IGNORECASE)
+_BLANKS = re.compile(rb"[ \t\r\n\x0b\x0c]*")
+_LINE_END = re.compile(rb"\r\n|\r|\n|\Z")
+_INT = re.compile(r"[0-9]+")
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
-def _floats(tokens: list[str], count: int, what: str, path: str, line: int) -> list[float]:
-    if len(tokens) != count:
-        raise ParseError(f"{what} needs {count} numbers, found {len(tokens)}", path, line)
-    try:
-        values = [float(t) for t in tokens]
-    except ValueError:
-        bad = next(t for t in tokens if not _is_float(t))
-        raise ParseError(f"{what}: {bad!r} is not a number", path, line) from None
-    if not all(np.isfinite(values)):
-        raise ParseError(f"{what} holds NaN or infinity", path, line)
-    return values
+def _offset(tokens: list[str], path: str, line: int) -> tuple[float, float, float]:
+    if len(tokens) != 3:
+        raise ParseError(f"OFFSET needs 3 numbers, found {len(tokens)}", path, line)
+    if all(map(_NUMBER.fullmatch, tokens)):
+        x, y, z = map(float, tokens)
+        if -MAX_ABS <= x <= MAX_ABS and -MAX_ABS <= y <= MAX_ABS and -MAX_ABS <= z <= MAX_ABS:
+            return x, y, z
+    return tuple(parse_number(t, "OFFSET", path, line) for t in tokens)  # says which is wrong
 
 
-def _is_float(token: str) -> bool:
-    try:
-        float(token)
-        return True
-    except ValueError:
-        return False
-
-
-def _parse_hierarchy(lines: list[str], path: str):
-    """Joints, end sites and channels from the HIERARCHY section; returns the MOTION line index."""
+def _parse_hierarchy(header: str, path: str):
+    """Joints, end sites and channels from the HIERARCHY section (``header``: the text before
+    the MOTION line). One pass, constant work per line: linear in the hierarchy's size."""
     names: list[str] = []
-    parents: list[int] = []
-    offsets: list[list[float]] = []
-    channels: list[tuple[str, ...]] = []
-    es_parents: list[int] = []
-    es_offsets: list[list[float]] = []
+    index: dict[str, int] = {}
+    parents = array("q")
+    offsets: list = []
+    channels: list = []
+    es_parents = array("q")
+    es_offsets: list = []
+    known: dict[tuple[str, ...], tuple[str, ...]] = {}  # one tuple per distinct channel layout
     # stack entries: joint index, or -2 for an End Site block; None before its "{"
     stack: list[int] = []
     pending: int | None = None  # a ROOT/JOINT/End Site waiting for its "{"
-    seen_hierarchy = False
-    first = 0
-    while first < len(lines) and not lines[first].strip():
-        first += 1
-    if first == len(lines) or lines[first].split()[0].upper() != "HIERARCHY":
-        raise ParseError("expected the keyword HIERARCHY at the start of a BVH file", path, first + 1)
-    seen_hierarchy = True
-    for i in range(first + 1, len(lines)):
-        tokens = lines[i].split()
+    lines = iter_lines(header)
+    for lineno, line in lines:
+        tokens = line.split()
+        if tokens:
+            break
+    else:
+        lineno, tokens = 1, []
+    if not tokens or tokens[0].upper() != "HIERARCHY":
+        raise ParseError("expected the keyword HIERARCHY at the start of a BVH file", path, lineno)
+    last = lineno
+    for lineno, line in lines:
+        last = lineno
+        tokens = line.split()
         if not tokens:
             continue
-        lineno = i + 1
         key = tokens[0]
         upper = key.upper()
-        if upper == "MOTION":
-            if stack or pending is not None:
-                raise ParseError("MOTION starts before every '{' of the hierarchy is closed", path, lineno)
-            if not names:
-                raise ParseError("the hierarchy holds no joint", path, lineno)
-            return names, parents, offsets, channels, es_parents, es_offsets, i
         if key == "{":
             if pending is None:
                 raise ParseError("'{' without a ROOT, JOINT or End Site before it", path, lineno)
@@ -112,8 +110,9 @@ def _parse_hierarchy(lines: list[str], path: str):
             name = " ".join(rest)
             if not name:
                 raise ParseError(f"{key} without a name", path, lineno)
-            if name in names:
+            if name in index:
                 raise ParseError(f"joint name {name!r} is used twice", path, lineno)
+            index[name] = len(names)
             names.append(name)
             parents.append(stack[-1] if stack else -1)
             offsets.append(None)
@@ -138,7 +137,7 @@ def _parse_hierarchy(lines: list[str], path: str):
         if upper == "OFFSET":
             if not stack:
                 raise ParseError("OFFSET outside a joint block", path, lineno)
-            values = _floats(tokens[1:], 3, "OFFSET", path, lineno)
+            values = _offset(tokens[1:], path, lineno)
             if stack[-1] == -2:
                 es_offsets[-1] = values
             else:
@@ -147,36 +146,55 @@ def _parse_hierarchy(lines: list[str], path: str):
         if upper == "CHANNELS":
             if not stack or stack[-1] < 0:
                 raise ParseError("CHANNELS outside a joint block", path, lineno)
-            if len(tokens) < 2 or not tokens[1].isdigit():
+            if len(tokens) < 2 or not _INT.fullmatch(tokens[1]):
                 raise ParseError("CHANNELS needs a count, then that many channel names", path, lineno)
-            n = int(tokens[1])
             names_given = tokens[2:]
-            if len(names_given) != n:
-                raise ParseError(f"CHANNELS says {n} channels but names {len(names_given)}", path, lineno)
+            if len(tokens[1]) > 6 or int(tokens[1]) != len(names_given):
+                raise ParseError(f"CHANNELS says {tokens[1][:8]} channels but names {len(names_given)}", path, lineno)
             fixed = []
             for c in names_given:
-                canon = c[0].upper() + c[1:].lower() if c else c
+                canon = c[0].upper() + c[1:].lower()
                 if canon not in _KNOWN_CHANNELS:
                     raise ParseError(f"unknown channel {c!r} (expected X/Y/Z position or rotation)", path, lineno)
                 fixed.append(canon)
             if len(set(fixed)) != len(fixed):
                 raise ParseError("a channel is named twice", path, lineno)
-            channels[stack[-1]] = tuple(fixed)
+            fixed = tuple(fixed)
+            channels[stack[-1]] = known.setdefault(fixed, fixed)
             continue
         raise ParseError(f"unknown keyword {key!r} in the hierarchy", path, lineno)
-    if not seen_hierarchy or not names:
-        raise ParseError("the hierarchy holds no joint", path, None)
-    raise ParseError("the file ends before the MOTION section (truncated?)", path, len(lines))
+    return names, parents, offsets, channels, es_parents, es_offsets, stack, pending, last
 
 
-def _parse_header_value(line: str, key: str, path: str, lineno: int) -> str:
-    text = line.strip()
+def _header_value(data: bytes, pos: int, line: int, key: str, path: str) -> tuple[str, int, int]:
+    """The value after ``key`` on the next non-blank line at or after ``pos``; returns it, the
+    line number it is on and the offset just past that line."""
+    skip = _BLANKS.match(data, pos).end()
+    if skip == len(data):
+        last = line + line_count(data, pos, skip) - (1 if data.endswith((b"\n", b"\r")) else 0)
+        raise ParseError("MOTION needs 'Frames:' and 'Frame Time:' lines", path, last)
+    # the blank run ends on the line that holds the next token
+    line += line_count(data, pos, skip)
+    end = _LINE_END.search(data, skip)
+    text = data[skip: end.start()].decode("latin-1").strip()
     if not text.lower().startswith(key.lower()):
-        raise ParseError(f"expected '{key}' here", path, lineno)
+        raise ParseError(f"expected '{key}' here", path, line)
     value = text[len(key):].strip()
     if not value:
-        raise ParseError(f"'{key}' has no value", path, lineno)
-    return value
+        raise ParseError(f"'{key}' has no value", path, line)
+    return value, line, end.end()
+
+
+def _numbers_of(ch: Chunk, f0: int, path: str) -> np.ndarray:
+    """The values of a chunk numpy's fast parser refused: the first token that is not a number
+    is an error naming its frame and line (or, should numpy have refused valid text, the
+    values parsed one by one)."""
+    tokens = [ch.token(i) for i in range(ch.starts.size)]
+    i = first_bad_number(tokens)
+    if i is None:
+        return np.array([float(t) for t in tokens])
+    row = int(np.searchsorted(ch.line_first, i, side="right")) - 1
+    raise ParseError(f"frame {f0 + row}: {tokens[i].decode('latin-1')!r} is not a number", path, int(ch.line_number[row]))
 
 
 def read_bvh(path, units: str | Unit | None = None) -> Clip:
@@ -189,121 +207,173 @@ def read_bvh(path, units: str | Unit | None = None) -> Clip:
 
     Raises:
         InputNotFoundError: the file is missing or a folder.
-        ParseError: anything malformed, with the line it is on.
+        ParseError: anything malformed, with the line it is on: also a frame time outside
+            1e-5..60 s, and an offset or channel value that is not finite or beyond ±1e9
+            (see `formats._text`).
+
+    Time and memory are linear in the file's size (about four times its size at the peak, for
+    the arrays of a `Clip`); a count the header claims is checked against the bytes present
+    before anything is allocated for it.
     """
-    p, text = read_text(path)
+    p, data = read_bytes(path)
     spath = str(p)
-    lines = text.splitlines()
-    names, parents, offsets, channels, es_parents, es_offsets, motion = _parse_hierarchy(lines, spath)
+    m = _MOTION.search(data)  # (MOTION on the first line is "expected HIERARCHY" either way)
+    header_end, motion_end = (m.start() + 1, m.end()) if m else (len(data), None)
+    del m  # a match holds the file's bytes
+    header = decode(data[:header_end])
+    names, parents, offsets, channels, es_parents, es_offsets, stack, pending, last = _parse_hierarchy(header, spath)
+    if motion_end is None:
+        if not names:
+            raise ParseError("the hierarchy holds no joint", spath, None)
+        raise ParseError("the file ends before the MOTION section (truncated?)", spath, last)
+    motion_line = header.count("\n") + header.count("\r") - header.count("\r\n") + 1
+    del header
+    if stack or pending is not None:
+        raise ParseError("MOTION starts before every '{' of the hierarchy is closed", spath, motion_line)
+    if not names:
+        raise ParseError("the hierarchy holds no joint", spath, motion_line)
     for j, off in enumerate(offsets):
         if off is None:
             raise ParseError(f"joint {names[j]!r} has no OFFSET", spath, None)
     if any(o is None for o in es_offsets):
         raise ParseError("an End Site has no OFFSET", spath, None)
     # MOTION header: Frames, Frame Time (blank lines allowed between)
-    i = motion + 1
-    header: list[tuple[str, int]] = []
-    while i < len(lines) and len(header) < 2:
-        if lines[i].strip():
-            header.append((lines[i], i + 1))
-        i += 1
-    if len(header) < 2:
-        raise ParseError("MOTION needs 'Frames:' and 'Frame Time:' lines", spath, len(lines))
-    frames_text = _parse_header_value(header[0][0], "Frames:", spath, header[0][1])
-    time_text = _parse_header_value(header[1][0], "Frame Time:", spath, header[1][1])
-    if not frames_text.isdigit():
-        raise ParseError(f"'Frames:' must be a whole number, got {frames_text!r}", spath, header[0][1])
+    after = _LINE_END.search(data, motion_end)
+    pos, line = after.end(), motion_line + (1 if after.end() > after.start() else 0)
+    del after
+    frames_text, frames_line, pos = _header_value(data, pos, line, "Frames:", spath)
+    time_text, time_line, pos = _header_value(data, pos, frames_line + 1, "Frame Time:", spath)
+    if not _INT.fullmatch(frames_text):
+        raise ParseError(f"'Frames:' must be a whole number written in digits 0-9, got {frames_text[:40]!r}", spath, frames_line)
+    if len(frames_text) > 15:
+        raise ParseError(f"'Frames:' {frames_text[:20]}... is more frames than any file holds", spath, frames_line)
     claimed = int(frames_text)
-    try:
-        frame_time = float(time_text)
-    except ValueError:
-        raise ParseError(f"'Frame Time:' must be a number of seconds, got {time_text!r}", spath, header[1][1]) from None
-    if not np.isfinite(frame_time) or frame_time <= 0:
-        raise ParseError(f"'Frame Time:' must be positive, got {time_text!r}", spath, header[1][1])
-    first_data = i
-    # Count the data lines before allocating anything for the claimed frame count.
-    data_idx = [k for k in range(first_data, len(lines)) if lines[k].strip()]
+    frame_time = parse_number(time_text, "'Frame Time:'", spath, time_line, limit=float("inf"))
+    check_frame_time(frame_time, "'Frame Time:'", spath, time_line)
     if claimed == 0:
-        raise ParseError("'Frames:' is 0: the clip holds no motion", spath, header[0][1])
-    if len(data_idx) < claimed:
-        raise ParseError(
-            f"the header claims {claimed} frames but the file holds {len(data_idx)} (truncated?)", spath, header[0][1]
-        )
-    if len(data_idx) > claimed:
-        k = data_idx[claimed]
-        raise ParseError(
-            f"the header claims {claimed} frames but data goes on past them (line {k + 1}); fix 'Frames:'",
-            spath,
-            header[0][1],
-        )
+        raise ParseError("'Frames:' is 0: the clip holds no motion", spath, frames_line)
     nchan = sum(len(c) for c in channels)
-    split = [lines[k].split() for k in data_idx]
-    lens = np.fromiter(map(len, split), dtype=np.int64, count=len(split))
-    bad = np.nonzero(lens != nchan)[0]
-    if bad.size:
-        k = int(bad[0])
-        word = "few" if lens[k] < nchan else "many"
-        raise ParseError(
-            f"frame {k} has {int(lens[k])} values, too {word} for the {nchan} channels of the hierarchy",
-            spath,
-            data_idx[k] + 1,
-        )
-    try:
-        values = np.array(list(itertools.chain.from_iterable(split)), dtype=np.float64).reshape(claimed, nchan)
-    except ValueError:
-        for k, toks in enumerate(split):
-            for t in toks:
-                if not _is_float(t):
-                    raise ParseError(f"frame {k}: {t!r} is not a number", spath, data_idx[k] + 1) from None
-        raise
-    finite = np.isfinite(values)
-    if not finite.all():
-        k = int(np.nonzero(~finite.all(axis=1))[0][0])
-        raise ParseError(f"frame {k} holds NaN or infinity", spath, data_idx[k] + 1)
+    values = _frame_values(data, pos, time_line + 1, claimed, nchan, frames_line, spath)
+    del data
     try:
         skeleton = Skeleton(
             names=tuple(names),
-            parents=np.array(parents),
-            offsets=np.array(offsets),
-            end_site_parents=np.array(es_parents, dtype=np.int64),
-            end_site_offsets=np.array(es_offsets, dtype=float).reshape(-1, 3),
+            parents=np.frombuffer(parents, dtype=np.int64),
+            offsets=np.array(offsets, dtype=np.float64).reshape(-1, 3),
+            end_site_parents=np.frombuffer(es_parents, dtype=np.int64),
+            end_site_offsets=np.array(es_offsets, dtype=np.float64).reshape(-1, 3),
             channels=tuple(channels),
         )
     except InvalidClipError as e:
         raise ParseError(str(e), spath, None) from None
+    del names, offsets, channels
     rotations, translations, hint = _channels_to_motion(skeleton, values)
+    del values
     if units is None:
         unit, guessed = guess_unit(skeleton_height(skeleton)), True
     else:
         unit, guessed = (units if isinstance(units, Unit) else parse_unit(units)), False
-    return Clip(
-        skeleton=skeleton,
-        rotations=rotations,
-        translations=translations,
-        frame_time=frame_time,
-        unit=unit,
-        name=p.stem,
-        euler_hint=hint,
-        unit_guessed=guessed,
-    )
+    try:
+        return Clip(
+            skeleton=skeleton,
+            rotations=rotations,
+            translations=translations,
+            frame_time=frame_time,
+            unit=unit,
+            name=p.stem,
+            euler_hint=hint,
+            unit_guessed=guessed,
+        )
+    except InvalidClipError as e:
+        raise ParseError(str(e), spath, None) from None
 
 
-def _channel_columns(skeleton: Skeleton):
-    """Per joint: (rotation column indices, their axes), (position column indices, their axes)."""
-    col = 0
-    out = []
-    for ch in skeleton.channels:
-        rot_cols, rot_axes, pos_cols, pos_axes = [], "", [], []
-        for c in ch:
-            if c in ROTATION_CHANNELS:
-                rot_cols.append(col)
-                rot_axes += c[0]
-            else:
-                pos_cols.append(col)
-                pos_axes += c[0]
-            col += 1
-        out.append((rot_cols, rot_axes, pos_cols, pos_axes))
-    return out
+def _frame_values(data: bytes, start: int, first_line: int, claimed: int, nchan: int, frames_line: int, path: str):
+    """The ``(claimed, nchan)`` channel values of the data lines from byte ``start``.
+
+    Two passes over chunks of whole lines: the first counts the lines and their values (and
+    stops at the first line that is wrong), the second allocates exactly what is there and
+    parses the numbers. Errors come in the order of the old line-by-line reader: frame count,
+    values per line, then the first token that is not a number, then NaN or out-of-range values.
+    """
+    frames = 0
+    wrong = None  # (frame, line, count) of the first line without nchan values
+    beyond = None  # line of the first frame past the claimed count
+    spans = []  # per chunk: start, stop, first line, frames before it, values in it
+    for ch in chunks(data, start, first_line):
+        n = ch.line_tokens.size
+        if wrong is None:
+            bad = np.flatnonzero(ch.line_tokens != nchan)
+            if bad.size:
+                k = int(bad[0])
+                wrong = (frames + k, int(ch.line_number[k]), int(ch.line_tokens[k]))
+        if beyond is None and frames + n > claimed:
+            beyond = int(ch.line_number[claimed - frames])
+        if n:
+            spans.append((ch.start, ch.stop, ch.first_line, frames, int(ch.starts.size)))
+        frames += n
+    if frames < claimed:
+        raise ParseError(f"the header claims {claimed} frames but the file holds {frames} (truncated?)", path, frames_line)
+    if frames > claimed:
+        raise ParseError(
+            f"the header claims {claimed} frames but data goes on past them (line {beyond}); fix 'Frames:'", path, frames_line)
+    if wrong is not None:
+        k, line, count = wrong
+        word = "few" if count < nchan else "many"
+        raise ParseError(f"frame {k} has {count} values, too {word} for the {nchan} channels of the hierarchy", path, line)
+    values = np.empty((claimed, nchan))
+    flat = values.reshape(-1)
+    odd = None  # (frame, line, value) of the first value that is not finite or out of range
+    for a, b, line, f0, count in spans:
+        got = floats(data, a, b, count)
+        if got is None:
+            got = _numbers_of(Chunk(data, a, b, line), f0, path)
+        r0 = f0 * nchan
+        flat[r0: r0 + count] = got
+        if odd is None:
+            out = ~(np.abs(got) <= MAX_ABS)
+            if out.any():
+                i = int(np.argmax(out))
+                row = i // nchan
+                ch = Chunk(data, a, b, line)
+                odd = (f0 + row, int(ch.line_number[row]), float(got[i]))
+    if odd is not None:
+        k, line, v = odd
+        if not np.isfinite(v):
+            raise ParseError(f"frame {k} holds NaN or infinity", path, line)
+        raise ParseError(f"frame {k}: {v:.6g} is beyond ±{MAX_ABS:g}, more than any capture holds", path, line)
+    return values
+
+
+def _layout(skeleton: Skeleton):
+    """Every joint's channel columns, grouped for vectorized work: ``{rotation order: (joints,
+    (n, k) columns)}`` with joints ascending, and ``{position axis 0-2: (joints, columns)}``."""
+    chans = skeleton.channels
+    first = np.cumsum([0] + [len(c) for c in chans])[:-1]
+    by_layout: dict[tuple[str, ...], list[int]] = {}
+    for j, ch in enumerate(chans):
+        by_layout.setdefault(ch, []).append(j)
+    rot: dict[str, list] = {}
+    pos: dict[int, list] = {}
+    for ch, joints in by_layout.items():
+        joints = np.array(joints, dtype=np.int64)
+        c0 = first[joints]
+        ks = [k for k, c in enumerate(ch) if c in ROTATION_CHANNELS]
+        if ks:
+            rot.setdefault("".join(ch[k][0] for k in ks), []).append((joints, c0[:, None] + np.array(ks)))
+        for k, c in enumerate(ch):
+            if c in POSITION_CHANNELS:
+                pos.setdefault("XYZ".index(c[0]), []).append((joints, c0 + k))
+    rot_groups = {}
+    for axes, parts in rot.items():
+        joints = np.concatenate([p[0] for p in parts])
+        order = np.argsort(joints, kind="stable")
+        rot_groups[axes] = (joints[order], np.concatenate([p[1] for p in parts])[order])
+    pos_groups = {a: (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])) for a, parts in pos.items()}
+    return rot_groups, pos_groups
+
+
+_BLOCK = 1 << 18  # channel values converted at a time: bounds the temporaries of long clips
 
 
 def _channels_to_motion(skeleton: Skeleton, values: np.ndarray):
@@ -313,18 +383,15 @@ def _channels_to_motion(skeleton: Skeleton, values: np.ndarray):
     rotations[..., 3] = 1.0
     translations = np.broadcast_to(skeleton.offsets, (frames, count, 3)).copy()
     hint = np.zeros((frames, count, 3))
-    groups: dict[str, list[tuple[int, list[int]]]] = {}
-    for j, (rot_cols, rot_axes, pos_cols, pos_axes) in enumerate(_channel_columns(skeleton)):
-        for c, a in zip(pos_cols, pos_axes):
-            translations[:, j, "XYZ".index(a)] = values[:, c]
-        if rot_axes:
-            groups.setdefault(rot_axes, []).append((j, rot_cols))
-    for axes, members in groups.items():
-        joints = [m[0] for m in members]
-        cols = np.array([m[1] for m in members])  # (n, k)
-        angles = values[:, cols]  # (T, n, k)
-        rotations[:, joints] = quat.from_euler(angles, axes)
-        hint[:, joints, : len(axes)] = angles
+    rot_groups, pos_groups = _layout(skeleton)
+    for axis, (joints, cols) in pos_groups.items():
+        translations[:, joints, axis] = values[:, cols]
+    step = max(1, _BLOCK // max(1, values.shape[1]))
+    for axes, (joints, cols) in rot_groups.items():
+        for t in range(0, frames, step):
+            angles = values[t: t + step, cols]  # (block, n, k)
+            rotations[t: t + step, joints] = quat.from_euler(angles, axes)
+            hint[t: t + step, joints, : len(axes)] = angles
     return rotations, translations, hint
 
 
@@ -372,20 +439,13 @@ def _euler_angles(q: np.ndarray, axes: str, hint: np.ndarray | None) -> np.ndarr
 def motion_to_channels(clip: Clip) -> np.ndarray:
     """The ``(T, C)`` channel values a BVH file of this clip holds, in skeleton channel order."""
     sk = clip.skeleton
-    frames = clip.frame_count
-    values = np.zeros((frames, sk.channel_count))
-    layout = _channel_columns(sk)
-    groups: dict[str, list[int]] = {}
-    for j, (rot_cols, rot_axes, pos_cols, pos_axes) in enumerate(layout):
-        for c, a in zip(pos_cols, pos_axes):
-            values[:, c] = clip.translations[:, j, "XYZ".index(a)]
-        if rot_axes:
-            groups.setdefault(rot_axes, []).append(j)
-    for axes, joints in groups.items():
+    values = np.zeros((clip.frame_count, sk.channel_count))
+    rot_groups, pos_groups = _layout(sk)
+    for axis, (joints, cols) in pos_groups.items():
+        values[:, cols] = clip.translations[:, joints, axis]
+    for axes, (joints, cols) in rot_groups.items():
         hint = None if clip.euler_hint is None else clip.euler_hint[:, joints]
-        ang = _euler_angles(clip.rotations[:, joints], axes, hint)
-        cols = np.array([layout[j][0] for j in joints])
-        values[:, cols] = ang
+        values[:, cols] = _euler_angles(clip.rotations[:, joints], axes, hint)
     return values
 
 

@@ -15,14 +15,15 @@ The parts of the format mocodec reads (C3D.org's "The C3D File Format User Guide
 
 from __future__ import annotations
 
+import math
 import struct
 
 import numpy as np
 
-from ..codec.errors import ParseError
+from ..codec.errors import InvalidClipError, ParseError
 from ..codec.markers import Markers
 from ..codec.units import UNITS, Unit
-from ._text import check_input
+from ._text import MAX_ABS, MAX_FRAME_TIME, MIN_FRAME_TIME, check_input
 
 __all__ = ["read_c3d"]
 
@@ -36,7 +37,11 @@ def _dec_to_ieee(raw: np.ndarray) -> np.ndarray:
 
 
 def _parameters(data: bytes, start: int, order: str, path: str) -> dict:
-    """{(GROUP, PARAM): value} of the parameter section starting at byte ``start``."""
+    """{(GROUP, PARAM): value} of the parameter section starting at byte ``start``.
+
+    Every record is checked against the file's end before it is read, and each "next record"
+    offset must point forward: the walk ends after at most one record per 3 bytes.
+    """
     groups: dict[int, str] = {}
     params: list[tuple[int, str, object]] = []
     pos = start + 4
@@ -46,31 +51,33 @@ def _parameters(data: bytes, start: int, order: str, path: str) -> dict:
         ident = struct.unpack_from("b", data, pos + 1)[0]
         if nchars == 0 or ident == 0:
             break
-        name = data[pos + 2 : pos + 2 + nchars].decode("latin-1").strip().upper()
-        here = pos + 2 + nchars
+        here = pos + 2 + nchars  # the next-record offset counts from its own first byte
         if here + 2 > end:
-            raise ParseError("the parameter section ends inside a record", path)
+            raise ParseError(f"the parameter record at byte offset {pos} runs past the end of the file", path)
+        name = _printable(data[pos + 2: here].decode("latin-1").strip().upper())
         offset = struct.unpack_from(order + "h", data, here)[0]
         body = here + 2
         if ident < 0:
             groups[-ident] = name
         else:
+            if body + 2 > end or body + 2 + data[body + 1] > end:
+                raise ParseError(f"parameter {name!r} (byte offset {pos}) runs past the end of the file", path)
             kind = struct.unpack_from("b", data, body)[0]
             ndims = data[body + 1]
-            dims = list(data[body + 2 : body + 2 + ndims])
+            dims = list(data[body + 2: body + 2 + ndims])
             vstart = body + 2 + ndims
-            count = int(np.prod(dims)) if dims else 1
+            count = math.prod(dims)
             size = abs(kind) if kind in (-1, 1, 2, 4) else 0
             if size == 0 or vstart + count * size > end:
-                raise ParseError(f"parameter {name!r} has an invalid type or runs past the file", path)
-            raw = data[vstart : vstart + count * size]
+                raise ParseError(f"parameter {name!r} (byte offset {pos}) has an invalid type or runs past the file", path)
+            raw = data[vstart: vstart + count * size]
             if kind == -1:
                 if ndims >= 2:
                     width = dims[0]
-                    value = ([raw[i : i + width].decode("latin-1").strip() for i in range(0, len(raw), width)]
+                    value = ([_printable(raw[i: i + width].decode("latin-1").strip()) for i in range(0, len(raw), width)]
                              if width else [""] * count)
                 else:
-                    value = raw.decode("latin-1").strip()
+                    value = _printable(raw.decode("latin-1").strip())
             elif kind == 1:
                 value = np.frombuffer(raw, dtype=np.uint8)
             elif kind == 2:
@@ -80,16 +87,31 @@ def _parameters(data: bytes, start: int, order: str, path: str) -> dict:
             params.append((ident, name, value))
         if offset == 0:
             break
+        if offset < 2:
+            raise ParseError(f"parameter record {name!r} (byte offset {pos}): its next-record offset {offset} "
+                             "does not point forward", path)
         pos = here + offset
     return {(groups.get(g, "?"), n): v for g, n, v in params}
+
+
+def _printable(text: str) -> str:
+    """``text`` with control characters shown as '?': names from a file reach terminals."""
+    return text if text.isprintable() else "".join(c if c.isprintable() else "?" for c in text)
+
+
+# a frame rate a capture can have: 1/60 Hz to 100 kHz (formats._text's frame-time range)
+_RATES = (1.0 / MAX_FRAME_TIME, 1.0 / MIN_FRAME_TIME)
 
 
 def read_c3d(path) -> Markers:
     """Read the 3D points of a C3D file into `Markers` (analog channels are skipped).
 
-    Raises ParseError for a file that is not C3D, a parameter section that does not parse, or
-    data shorter than the header claims (the claimed frame count is never allocated unless the
-    file holds it).
+    Raises ParseError, naming the file and the byte offset or section at fault, for a file that
+    is not C3D, a parameter section that does not parse (a record past the end, a next-record
+    offset that does not point forward), data shorter than the header claims (the claimed frame
+    count is never allocated unless the file holds it), a frame rate outside 1/60-100,000 Hz, or
+    a coordinate beyond ±1e9. Non-finite coordinates, like a negative residual, mark a sample
+    missing (NaN).
     """
     p = check_input(path)
     spath = str(p)
@@ -115,13 +137,19 @@ def read_c3d(path) -> Markers:
     data_block = struct.unpack_from(order + "H", data, 16)[0]
     params = _parameters(data, pstart, order, spath)
     if ("POINT", "DATA_START") in params:
-        data_block = int(np.asarray(params[("POINT", "DATA_START")]).reshape(-1)[0]) & 0xFFFF
+        start = params[("POINT", "DATA_START")]
+        if not isinstance(start, np.ndarray) or start.dtype.kind not in "iu" or start.size == 0:
+            raise ParseError("parameter POINT:DATA_START holds no block number", spath)
+        data_block = int(start.reshape(-1)[0]) & 0xFFFF
     if points < 0 or analog < 0 or last < first:
         raise ParseError(f"header counts are invalid (points {points}, analog {analog}, frames {first}-{last})", spath)
-    if not np.isfinite(rate) or rate <= 0:
-        raise ParseError(f"frame rate {rate!r} in the header is not a positive number", spath)
+    if not (_RATES[0] <= rate <= _RATES[1]):
+        raise ParseError(f"frame rate {rate:.6g} Hz in the header is not a rate a capture has "
+                         f"(1/{MAX_FRAME_TIME:g} to {_RATES[1]:,.0f} Hz)", spath)
     frames = last - first + 1
     is_float = scale < 0
+    if not is_float and not np.isfinite(scale):
+        raise ParseError(f"the header's point scale {scale!r} is not a number", spath)
     value = 4 if is_float else 2
     frame_bytes = (4 * points + analog) * value
     offset = (data_block - 1) * BLOCK
@@ -140,11 +168,24 @@ def read_c3d(path) -> Markers:
         block[..., :3] *= abs(scale)
     residual = block[..., 3]
     pos = block[..., :3].copy()
+    del block
     pos[residual < 0] = np.nan
     pos[~np.isfinite(pos).all(axis=-1)] = np.nan
     labels = params.get(("POINT", "LABELS"), [])
     labels = list(labels) if isinstance(labels, list) else []
     labels = (labels + [f"point{i + 1}" for i in range(len(labels), points)])[:points]
-    units = str(params.get(("POINT", "UNITS"), "mm") or "mm").strip().lower()
-    unit = UNITS.get(units, Unit(units or "mm", 0.001))
-    return Markers(pos, tuple(labels), 1.0 / rate, unit, name=p.stem)
+    huge = np.abs(pos) > MAX_ABS  # NaN compares False
+    if huge.any():
+        f, m, axis = (int(x) for x in np.argwhere(huge)[0])
+        at = offset + f * frame_bytes + (4 * m + axis) * value
+        raise ParseError(f"frame {f}, point {labels[m]!r}: coordinate {pos[f, m, axis]:.6g} is beyond ±{MAX_ABS:g}, "
+                         f"more than any capture holds (byte offset {at})", spath)
+    units = params.get(("POINT", "UNITS"), "mm")
+    if isinstance(units, list):
+        units = units[0] if units else "mm"
+    units = (units if isinstance(units, str) else "mm").strip().lower() or "mm"
+    unit = UNITS.get(units, Unit(units, 0.001))
+    try:
+        return Markers(pos, tuple(labels), 1.0 / rate, unit, name=p.stem)
+    except InvalidClipError as e:
+        raise ParseError(str(e), spath) from None

@@ -1,0 +1,98 @@
+"""Crafted mocap files, made from a short recipe: hostile shapes too big to commit as files.
+
+Used by tests/test_hostile_readers.py and benchmarks/bench_readers.py. Every function returns
+the file's bytes.
+"""
+
+from __future__ import annotations
+
+import re
+
+
+def bvh_wide(joints: int) -> bytes:
+    """A root with ``joints - 1`` children, each a leaf with an End Site; one frame of zeros."""
+    out = ["HIERARCHY", "ROOT root", "{", "  OFFSET 0 0 0", "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+    for j in range(1, joints):
+        out += [f"  JOINT j{j}", "  {", "    OFFSET 0 1 0", "    CHANNELS 3 Zrotation Xrotation Yrotation",
+                "    End Site", "    {", "      OFFSET 0 1 0", "    }", "  }"]
+    out += ["}", "MOTION", "Frames: 1", "Frame Time: 0.0333333", " ".join(["0"] * (6 + 3 * (joints - 1)))]
+    return ("\n".join(out) + "\n").encode()
+
+
+def bvh_deep(depth: int) -> bytes:
+    """A chain of ``depth`` joints, each the child of the one before; one frame of zeros."""
+    out = ["HIERARCHY", "ROOT j0", "{", "OFFSET 0 0 0", "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+    for j in range(1, depth):
+        out += [f"JOINT j{j}", "{", "OFFSET 0 0.01 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    out += ["End Site", "{", "OFFSET 0 0.01 0", "}"] + ["}"] * depth
+    out += ["MOTION", "Frames: 1", "Frame Time: 0.0333333", " ".join(["0"] * (6 + 3 * (depth - 1)))]
+    return ("\n".join(out) + "\n").encode()
+
+
+def bvh_tiled(source: bytes, size: int) -> bytes:
+    """``source`` (a BVH) with its frames repeated until the file holds at least ``size`` bytes."""
+    head, sep, rest = source.partition(b"Frame Time:")
+    time_line, nl, data = rest.partition(b"\n")
+    frames = [line for line in data.splitlines(keepends=True) if line.strip()]
+    body = b"".join(frames)
+    reps = max(1, -(-(size - len(head)) // len(body)))
+    head = re.sub(rb"Frames:\s*\d+", b"Frames: %d" % (len(frames) * reps), head)
+    return head + sep + time_line + nl + body * reps
+
+
+def amc_tiled(source: bytes, size: int) -> bytes:
+    """``source`` (an AMC) with its frames repeated, renumbered, until it holds ``size`` bytes."""
+    lines = source.splitlines(keepends=True)
+    first = next(i for i, l in enumerate(lines) if l.strip().isdigit())
+    header, frames, current = lines[:first], [], []
+    for line in lines[first:]:
+        if line.strip().isdigit():
+            if current:
+                frames.append(b"".join(current))
+            current = []
+        else:
+            current.append(line)
+    frames.append(b"".join(current))
+    per = sum(len(f) for f in frames)
+    reps = max(1, -(-size // per))
+    out = header
+    n = 0
+    for _ in range(reps):
+        for f in frames:
+            n += 1
+            out.append(b"%d\n" % n)
+            out.append(f)
+    return b"".join(out)
+
+
+def amc_frame_numbers_only(size: int) -> bytes:
+    """An AMC of frame-number lines and nothing else: ``size`` bytes that claim ``size / 2`` frames."""
+    return b":FULLY-SPECIFIED\n:DEGREES\n" + b"1\n" * (size // 2)
+
+
+def asf_star(bones: int) -> bytes:
+    """An ASF whose root has ``bones`` child bones, each with three rotational dofs."""
+    out = [":version 1.10", ":name star", ":units", "  mass 1.0", "  length 0.45", "  angle deg", ":root",
+           "   order TX TY TZ RX RY RZ", "   axis XYZ", "   position 0 0 0", "   orientation 0 0 0", ":bonedata"]
+    for b in range(bones):
+        out += ["  begin", f"     id {b + 1}", f"     name b{b}", "     direction 0 1 0", "     length 1",
+                "     axis 0 0 0 XYZ", "    dof rx ry rz", "  end"]
+    out += [":hierarchy", "  begin", "    root " + " ".join(f"b{b}" for b in range(bones)), "  end"]
+    return ("\n".join(out) + "\n").encode()
+
+
+def c3d_parameter_loop(offset: int = -8) -> bytes:
+    """A 1.5 KB C3D whose one parameter group record's "next record" offset points back at itself."""
+    import struct
+
+    header = bytearray(512)
+    header[0], header[1] = 2, 0x50
+    struct.pack_into("<hhHHh", header, 2, 1, 0, 1, 1, 0)
+    struct.pack_into("<f", header, 12, -1.0)
+    struct.pack_into("<H", header, 16, 3)
+    struct.pack_into("<f", header, 20, 100.0)
+    par = bytearray(512)
+    par[2], par[3] = 1, 84
+    rec = struct.pack("bb", 5, -1) + b"POINT" + struct.pack("<h", offset)
+    par[4: 4 + len(rec)] = rec
+    return bytes(header) + bytes(par) + bytes(512)
