@@ -43,7 +43,7 @@ MIN_FRAME_TIME = 1e-5
 MAX_FRAME_TIME = 60.0
 
 HEAD = 4096  # bytes read to decide "binary" before reading the rest
-CHUNK = 1 << 20  # bytes of whole lines tokenized at a time
+CHUNK = 1 << 18  # bytes of whole lines tokenized at a time
 WHITESPACE = b" \t\n\r\x0b\x0c"  # what bytes.split() and numpy's text parser split on
 
 _BREAK = re.compile(rb"\r\n|\r|\n")
@@ -209,37 +209,43 @@ class Chunk:
 
     Attributes:
         starts, ends: ``(N,)`` token byte offsets relative to ``start``.
-        token_line: ``(N,)`` each token's line, counted from 0 at the chunk's first line.
         line_first: ``(L,)`` index of the first token of each line that holds one (sorted).
         line_tokens: ``(L,)`` tokens on each of those lines; ``line_number``: their 1-based
             line numbers in the file.
         breaks: line breaks in the chunk (the next chunk's first line is ``first_line + breaks``).
+
+    About 40 bytes per token at the peak (a dense chunk of one-character tokens: 20 times its
+    size), which is why chunks are small.
     """
 
     def __init__(self, data: bytes, start: int, stop: int, first_line: int):
         self.data, self.start, self.stop, self.first_line = data, start, stop, first_line
         arr = np.frombuffer(data, dtype=np.uint8, count=stop - start, offset=start)
-        word = ~_WS[arr]
-        edge = np.diff(word.view(np.int8), prepend=np.int8(0), append=np.int8(0))
+        edge = np.diff((~_WS[arr]).view(np.int8), prepend=np.int8(0), append=np.int8(0))
         self.starts = np.flatnonzero(edge == 1)
         self.ends = np.flatnonzero(edge == -1)
-        del word, edge
+        del edge
         lf = arr == 10
         cr = arr == 13
         cr[:-1] &= ~lf[1:]  # a CR right before LF is part of that line break
-        brk = np.flatnonzero(lf | cr)
-        del lf, cr
+        lf |= cr
+        del cr
+        brk = np.flatnonzero(lf)
+        del lf
         self.breaks = int(brk.size)
-        self.token_line = np.searchsorted(brk, self.starts)
-        if self.starts.size:
-            new = np.empty(self.starts.size, dtype=bool)
+        token_line = np.searchsorted(brk, self.starts)
+        del brk
+        if token_line.size:
+            new = np.empty(token_line.size, dtype=bool)
             new[0] = True
-            np.not_equal(self.token_line[1:], self.token_line[:-1], out=new[1:])
+            np.not_equal(token_line[1:], token_line[:-1], out=new[1:])
             self.line_first = np.flatnonzero(new)
+            del new
         else:
             self.line_first = np.zeros(0, dtype=np.int64)
         self.line_tokens = np.diff(self.line_first, append=self.starts.size)
-        self.line_number = self.token_line[self.line_first] + first_line
+        self.line_number = token_line[self.line_first]
+        self.line_number += first_line
 
     def token(self, i: int) -> bytes:
         return self.data[self.start + self.starts[i]: self.start + self.ends[i]]

@@ -291,22 +291,26 @@ _HEADER_ASF = re.compile(rb"^#!OML:ASF\s+(.+?)\s*$", re.MULTILINE)
 
 
 def choose_asf(amc_path) -> tuple[Path, str]:
-    """The skeleton file of an AMC and how it was found (see `find_asf`): ``(path, reason)``
-    with reason ``"found beside the AMC"``, ``"found in the folder above the AMC"``,
-    ``"named in the AMC's header"`` or ``"its name matches the AMC's best of N nearby"``."""
+    """The skeleton file of an AMC and how it was found (the rules are `find_asf`'s):
+    ``(path, reason)``, the reason one of ``"found beside the AMC"``, ``"found in ../asf"``
+    (the only one near it), ``"named in the AMC's header"``, or ``"the one of 3 .asf files
+    near the AMC whose name starts like the AMC's"``."""
     amc = check_input(amc_path)
     folder = amc.parent
-    where = "beside the AMC"
-    cands = sorted(folder.glob("*.[aA][sS][fF]"))
+    cands = [c for c in sorted(folder.glob("*.[aA][sS][fF]")) if c.is_file()]
+    near = "beside the AMC"
     if not cands:
         parent = folder.parent
-        cands = sorted(parent.glob("*.[aA][sS][fF]")) + sorted(parent.glob("*/*.[aA][sS][fF]"))
-        where = "near the AMC (in the folder above it or a sibling folder)"
-    cands = [c for c in cands if c.is_file()]
+        cands = [c for c in sorted(parent.glob("*.[aA][sS][fF]")) + sorted(parent.glob("*/*.[aA][sS][fF]")) if c.is_file()]
+        near = "near the AMC"
     if not cands:
         raise InputNotFoundError(f"{amc}: no .asf skeleton file found beside it; pass --asf SKELETON.asf", str(amc))
     if len(cands) == 1:
-        return cands[0], f"found {where}"
+        c = cands[0]
+        if c.parent == folder:
+            return c, "found beside the AMC"
+        rel = ".." if c.parent == folder.parent else "../" + c.parent.name
+        return c, f"found in {rel}"
     # the header's "#!OML:ASF some\path\name.asf": only its file name is compared, never opened
     with open(amc, "rb") as f:
         head = f.read(4096)
@@ -328,7 +332,7 @@ def choose_asf(amc_path) -> tuple[Path, str]:
 
     scores = sorted(((common(c.stem.lower(), stem), c) for c in cands), key=lambda s: -s[0])
     if scores[0][0] >= 2 and scores[0][0] > scores[1][0]:
-        return scores[0][1], f"its name matches the AMC's, the best of {len(cands)} found {where}"
+        return scores[0][1], f"the one of {len(cands)} .asf files {near} whose name starts like the AMC's"
     raise InvalidParameterError(
         f"{amc}: several skeleton files could belong to it ({', '.join(c.name for c in cands[:5])}); pass --asf SKELETON.asf"
     )

@@ -176,7 +176,7 @@ def _header_value(data: bytes, pos: int, line: int, key: str, path: str) -> tupl
     # the blank run ends on the line that holds the next token
     line += line_count(data, pos, skip)
     end = _LINE_END.search(data, skip)
-    text = data[skip: end.start()].decode("latin-1").strip()
+    text = decode(data[skip: end.start()]).strip()
     if not text.lower().startswith(key.lower()):
         raise ParseError(f"expected '{key}' here", path, line)
     value = text[len(key):].strip()
@@ -194,7 +194,7 @@ def _numbers_of(ch: Chunk, f0: int, path: str) -> np.ndarray:
     if i is None:
         return np.array([float(t) for t in tokens])
     row = int(np.searchsorted(ch.line_first, i, side="right")) - 1
-    raise ParseError(f"frame {f0 + row}: {tokens[i].decode('latin-1')!r} is not a number", path, int(ch.line_number[row]))
+    raise ParseError(f"frame {f0 + row}: {decode(tokens[i])!r} is not a number", path, int(ch.line_number[row]))
 
 
 def read_bvh(path, units: str | Unit | None = None) -> Clip:

@@ -161,11 +161,12 @@ def read_c3d(path) -> Markers:
     if points == 0:
         raise ParseError("the file holds no 3D points", spath)
     raw = np.frombuffer(data, dtype=order + ("f4" if is_float else "i2"), count=frames * frame_bytes // value, offset=offset)
-    if is_float and processor == 85:
-        raw = _dec_to_ieee(raw.copy())
-    block = raw.reshape(frames, -1)[:, : 4 * points].reshape(frames, points, 4).astype(np.float64)
-    if not is_float:
-        block[..., :3] *= abs(scale)
+    with np.errstate(invalid="ignore", over="ignore"):  # signalling NaNs and overflow become missing samples
+        if is_float and processor == 85:
+            raw = _dec_to_ieee(raw.copy())
+        block = raw.reshape(frames, -1)[:, : 4 * points].reshape(frames, points, 4).astype(np.float64)
+        if not is_float:
+            block[..., :3] *= abs(scale)
     residual = block[..., 3]
     pos = block[..., :3].copy()
     del block

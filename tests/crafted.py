@@ -96,3 +96,45 @@ def c3d_parameter_loop(offset: int = -8) -> bytes:
     rec = struct.pack("bb", 5, -1) + b"POINT" + struct.pack("<h", offset)
     par[4: 4 + len(rec)] = rec
     return bytes(header) + bytes(par) + bytes(512)
+
+
+def c3d_tiny(frames: int = 3, points: int = 2, scale: float = 0.5, truncate: bool = False) -> bytes:
+    """A minimal Intel C3D with int16 data: header, one parameter block (POINT:LABELS, UNITS), data."""
+    import struct
+
+    header = bytearray(512)
+    header[0], header[1] = 2, 0x50
+    struct.pack_into("<hhHHh", header, 2, points, 0, 1, frames, 0)
+    struct.pack_into("<f", header, 12, scale)
+    struct.pack_into("<H", header, 16, 3)
+    struct.pack_into("<f", header, 20, 50.0)
+    par = bytearray(512)
+    par[2], par[3] = 1, 84
+    rec = bytearray()
+    rec += struct.pack("bb", 5, -1) + b"POINT" + struct.pack("<h", 3) + b"\x00"
+    labels = b"".join(chr(65 + p).encode() + b"   " for p in range(points))
+    body = struct.pack("bbBB", -1, 2, 4, points) + labels + b"\x00"
+    rec += struct.pack("bb", 6, 1) + b"LABELS" + struct.pack("<h", 2 + len(body)) + body
+    units = struct.pack("bbB", -1, 1, 2) + b"mm" + b"\x00"
+    rec += struct.pack("bb", 5, 1) + b"UNITS" + struct.pack("<h", 0) + units
+    par[4: 4 + len(rec)] = rec
+    data = bytearray()
+    for f in range(frames):
+        for p in range(points):
+            resid = -1 if (f, p) == (1, 1) else 0
+            data += struct.pack("<4h", 10 * f + p, 2 * p, -4, resid)
+    blob = bytes(header) + bytes(par) + bytes(data)
+    return blob[:-8] if truncate else blob
+
+
+def c3d_cut(source: bytes, frames: int) -> bytes:
+    """A real C3D (Intel, header-given data start) cut to its first ``frames`` frames."""
+    import struct
+
+    points, analog, first, _ = struct.unpack_from("<hhHH", source, 2)
+    scale = struct.unpack_from("<f", source, 12)[0]
+    data_block = struct.unpack_from("<H", source, 16)[0]
+    frame_bytes = (4 * points + analog) * (4 if scale < 0 else 2)
+    out = bytearray(source[: (data_block - 1) * 512 + frames * frame_bytes])
+    struct.pack_into("<H", out, 8, first + frames - 1)
+    return bytes(out)

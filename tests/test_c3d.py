@@ -1,7 +1,6 @@
 """C3D marker files: the dev files read (or are reported truncated); a synthetic integer file."""
 
 import json
-import struct
 
 import numpy as np
 import pytest
@@ -11,6 +10,7 @@ from mocodec.formats.c3d import read_c3d
 from mocodec.tools.cli import main
 
 from conftest import clip_params
+from crafted import c3d_tiny
 
 
 @pytest.mark.parametrize("row", clip_params(("C3D",)))
@@ -26,36 +26,9 @@ def test_dev_c3d_files(row):
     assert 0 <= m.missing_fraction < 0.5 and np.isfinite(m.positions[~np.isnan(m.positions)]).all()
 
 
-def _tiny_c3d(frames=3, points=2, scale=0.5, truncate=False) -> bytes:
-    """A minimal Intel C3D with int16 data: header, one parameter block, data."""
-    header = bytearray(512)
-    header[0], header[1] = 2, 0x50
-    struct.pack_into("<hhHHh", header, 2, points, 0, 1, frames, 0)
-    struct.pack_into("<f", header, 12, scale)
-    struct.pack_into("<H", header, 16, 3)
-    struct.pack_into("<f", header, 20, 50.0)
-    par = bytearray(512)
-    par[2], par[3] = 1, 84
-    rec = bytearray()
-    rec += struct.pack("bb", 5, -1) + b"POINT" + struct.pack("<h", 3) + b"\x00"
-    labels = b"A   B   "
-    body = struct.pack("bbBB", -1, 2, 4, points) + labels + b"\x00"
-    rec += struct.pack("bb", 6, 1) + b"LABELS" + struct.pack("<h", 2 + len(body)) + body
-    units = struct.pack("bbB", -1, 1, 2) + b"mm" + b"\x00"
-    rec += struct.pack("bb", 5, 1) + b"UNITS" + struct.pack("<h", 0) + units
-    par[4 : 4 + len(rec)] = rec
-    data = bytearray()
-    for f in range(frames):
-        for p in range(points):
-            resid = -1 if (f, p) == (1, 1) else 0
-            data += struct.pack("<4h", 10 * f + p, 2 * p, -4, resid)
-    blob = bytes(header) + bytes(par) + bytes(data)
-    return blob[:-8] if truncate else blob
-
-
 def test_integer_c3d_with_a_missing_sample(tmp_path):
     path = tmp_path / "tiny.c3d"
-    path.write_bytes(_tiny_c3d())
+    path.write_bytes(c3d_tiny())
     m = read_c3d(path)
     assert m.labels == ("A", "B") and m.fps == 50 and m.unit.name == "mm"
     np.testing.assert_allclose(m.positions[2, 1], [10.5, 1.0, -2.0])  # int16 times the 0.5 scale
@@ -70,7 +43,7 @@ def test_bad_c3d(tmp_path, capsys):
     bad.write_bytes(b"short")
     with pytest.raises(ParseError, match="shorter than one"):
         read_c3d(bad)
-    bad.write_bytes(_tiny_c3d(truncate=True))
+    bad.write_bytes(c3d_tiny(truncate=True))
     with pytest.raises(ParseError, match="claims 3 frames but the file holds 2"):
         read_c3d(bad)
     assert main(["info", str(bad)]) == 1
@@ -79,7 +52,7 @@ def test_bad_c3d(tmp_path, capsys):
 
 def test_info_and_encode_on_c3d(tmp_path, capsys):
     path = tmp_path / "tiny.c3d"
-    path.write_bytes(_tiny_c3d())
+    path.write_bytes(c3d_tiny())
     assert main(["info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["kind"] == "markers" and info["marker_count"] == 2 and info["frame_count"] == 3

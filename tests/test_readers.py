@@ -1,10 +1,13 @@
 """Every dev clip reads; BVH and ASF/AMC round trips; forward kinematics keeps bones rigid."""
 
 import re
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from mocodec.codec.errors import InvalidParameterError, ParseError
 from mocodec.codec.kinematics import bone_lengths, skeleton_height, world_positions
 from mocodec.formats.acclaim import find_asf
 from mocodec.formats.bvh import motion_to_channels, read_bvh, write_bvh
@@ -114,3 +117,85 @@ def test_clip_slicing(data_dir):
     assert part.frame_count == 10
     np.testing.assert_array_equal(part.rotations, clip.rotations[10:20])
     np.testing.assert_array_equal(part.euler_hint, clip.euler_hint[10:20])
+
+
+def test_loader_says_which_asf_it_chose(data_dir):
+    from mocodec.formats.load import load_with_source
+
+    clip, src = load_with_source(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc")
+    assert src.format == "amc" and src.skeleton == data_dir / "hdm05/asf/HDM_bd.asf"
+    assert src.skeleton_found == "the one of 3 .asf files near the AMC whose name starts like the AMC's"
+    assert src.describe() == [f"skeleton: HDM_bd.asf ({src.skeleton_found})"]
+    example = Path(__file__).resolve().parents[1] / "tools" / "examples"
+    _, src = load_with_source(example / "09_06-run.amc")
+    assert src.describe() == ["skeleton: 09-run.asf (found beside the AMC)"]
+    _, src = load_with_source(example / "09_06-run.amc", asf=example / "09-run.asf")
+    assert src.describe() == ["skeleton: 09-run.asf (given with --asf)"] and src.ignored == ()
+    _, src = load_with_source(data_dir / "cmu_bvh/131_01.bvh")
+    assert src.format == "bvh" and src.skeleton is None and src.describe() == []
+
+
+def test_the_amc_header_names_its_asf_by_file_name_only(tmp_path):
+    from mocodec.formats.acclaim import choose_asf
+
+    example = Path(__file__).resolve().parents[1] / "tools" / "examples"
+    asf = (example / "09-run.asf").read_bytes()
+    (tmp_path / "a.asf").write_bytes(asf)
+    (tmp_path / "b.asf").write_bytes(asf)
+    amc = tmp_path / "x.amc"
+    amc.write_bytes(b"#!OML:ASF C:\\capture\\day1\\B.ASF\r\n" + (example / "09_06-run.amc").read_bytes())
+    assert choose_asf(amc) == (tmp_path / "b.asf", "named in the AMC's header")
+    # a path in the header is never followed: only a candidate's file name can match
+    amc.write_bytes(b"#!OML:ASF /etc/passwd\n:DEGREES\n1\n")
+    with pytest.raises(InvalidParameterError, match="several skeleton files"):
+        choose_asf(amc)
+    (tmp_path / "b.asf").unlink()
+    (tmp_path / "asf").mkdir()
+    (tmp_path / "a.asf").rename(tmp_path / "asf" / "a.asf")
+    (tmp_path / "amc").mkdir()
+    amc.rename(tmp_path / "amc" / "x.amc")
+    assert choose_asf(tmp_path / "amc" / "x.amc") == (tmp_path / "asf" / "a.asf", "found in ../asf")
+
+
+def test_options_that_do_not_apply_are_warnings(data_dir):
+    from mocodec.formats.load import IgnoredOptionWarning, load_with_source
+
+    bvh = data_dir / "cmu_bvh/131_01.bvh"
+    with pytest.warns(IgnoredOptionWarning) as got:
+        clip, src = load_with_source(bvh, asf="some.asf", fps=30)
+    assert src.ignored == ("asf", "fps") and len(got) == 2
+    assert "--asf does not apply here" in str(got[0].message) and str(bvh) in str(got[0].message)
+    assert clip.fps == 120  # the file's Frame Time, not --fps
+    amc = data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc"
+    with pytest.warns(IgnoredOptionWarning, match="--units does not apply here .* the ASF skeleton states the unit"):
+        clip = load_clip(amc, units="cm")
+    assert clip.unit.name == "acclaim"
+    with pytest.warns(IgnoredOptionWarning, match="POINT:UNITS"):
+        load_with_source(data_dir / "c3d/Vicon.c3d", units="cm")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_clip(bvh, units="cm")  # options that apply: no warning
+        load_clip(amc, fps=60)
+
+
+@pytest.mark.parametrize("fps", [0, -120, 1e-320, float("nan"), float("inf"), 1e6, "fast"])
+def test_amc_frame_rate_out_of_range(fps):
+    example = Path(__file__).resolve().parents[1] / "tools" / "examples" / "09_06-run.amc"
+    with pytest.raises(InvalidParameterError, match="fps"):
+        load_clip(example, fps=fps)
+
+
+def test_asf_that_does_not_match_the_amc_names_bone_files_and_line(tmp_path):
+    example = Path(__file__).resolve().parents[1] / "tools" / "examples"
+    (tmp_path / "run.asf").write_bytes((example / "09-run.asf").read_bytes())
+    text = (example / "09_06-run.amc").read_text(encoding="latin-1")
+    amc = tmp_path / "run.amc"
+    amc.write_text(text.replace("rradius 81.0784", "rradius 81.0784 12", 1).replace("lowerneck", "neck", 1))
+    with pytest.raises(ParseError) as e:
+        load_clip(amc)
+    msg = str(e.value)
+    assert e.value.line == 9 and e.value.path == str(amc)  # "neck" comes first
+    assert "bone 'neck' is not in the skeleton run.asf (found beside the AMC; pass --asf" in msg
+    amc.write_text(text.replace("rradius 81.0784", "rradius 81.0784 12", 1))
+    with pytest.raises(ParseError, match=r"line 14: bone 'rradius' has 2 values, too many for its 1 dofs in the skeleton run.asf"):
+        load_clip(amc)
