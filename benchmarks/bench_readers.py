@@ -6,7 +6,8 @@
 Each case runs in a fresh child process (the given python, so ``--baseline`` measures whatever
 mocodec that interpreter imports): the wall time of one read (best of ``--repeat``) and the rise
 of the process's peak RSS above its RSS after imports (``ru_maxrss``), also as a multiple of the
-file's size. A case that exceeds ``--timeout`` seconds is reported as such. Cases:
+size of the files read (the AMC and its ASF). A case that exceeds ``--timeout`` seconds, or
+``--max-gb`` of address space, is reported as such. Cases:
 
 - ``wide 20k`` / ``wide 100k``: a BVH whose root has 20,000 / 100,000 leaf joints, one frame;
 - ``deep 5000``: a BVH chain 5,000 joints deep;
@@ -41,6 +42,8 @@ def child(kind: str, path: str, asf: str | None, repeat: int) -> None:
     from mocodec.formats.acclaim import read_amc
     from mocodec.formats.bvh import read_bvh
 
+    cap = int(float(os.environ.get("BENCH_MAX_GB", "6")) * 2**30)  # a MemoryError, not the OOM killer
+    resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     best, error = float("inf"), None
     for _ in range(repeat):
@@ -56,9 +59,9 @@ def child(kind: str, path: str, asf: str | None, repeat: int) -> None:
     print(json.dumps({"seconds": best, "peak_mb": (peak - before) / 1024, "error": error}))
 
 
-def measure(python: str, kind: str, path: Path, asf: Path | None, repeat: int, timeout: float) -> dict:
+def measure(python: str, kind: str, path: Path, asf: Path | None, repeat: int, timeout: float, max_gb: float) -> dict:
     cmd = [python, __file__, "--child", kind, str(path), str(asf or ""), str(repeat)]
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", BENCH_MAX_GB=str(max_gb))
     try:
         run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
@@ -85,6 +88,8 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds per case before it is stopped (default 120)")
     ap.add_argument("--hostile", action="store_true", help="also the AMC cases that ask a baseline for gigabytes")
     ap.add_argument("--only", metavar="WORD", help="run only the cases whose name contains WORD")
+    ap.add_argument("--max-gb", type=float, default=6.0,
+                    help="address-space limit of each child, GB: beyond it a read is a MemoryError (default 6)")
     ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -121,11 +126,11 @@ def main(argv=None) -> int:
                 continue
             path = make()
             asf = make_asf() if make_asf else None
-            fsize = path.stat().st_size
-            ours = measure(sys.executable, kind, path, asf, args.repeat, args.timeout)
+            fsize = path.stat().st_size + (asf.stat().st_size if asf else 0)  # the ASF is read too
+            ours = measure(sys.executable, kind, path, asf, args.repeat, args.timeout, args.max_gb)
             line = f"{name:28} {fsize / 1e6:7.2f}MB  {cell(ours, fsize):46}"
             if args.baseline:
-                base = measure(args.baseline, kind, path, asf, 1, args.timeout)
+                base = measure(args.baseline, kind, path, asf, 1, args.timeout, args.max_gb)
                 line += "  " + cell(base, fsize)
             print(line, flush=True)
             path.unlink()

@@ -113,15 +113,49 @@ def _load(path: Path, **options):
     return load_with_source(path, **options)
 
 
+def _summary(motion) -> tuple:
+    sk = motion.skeleton
+    return (sk.names, sk.parents.tobytes(), sk.offsets.tobytes(), sk.end_site_offsets.tobytes(),
+            motion.rotations.tobytes(), motion.translations.tobytes(), motion.frame_time)
+
+
+SMALL_CHUNK = 251  # bytes: the lines of a seed then span many chunks, and chunk edges get tested
+
+
+def _chunked_alike(fn):
+    """``fn()``, read a second time in chunks of `SMALL_CHUNK` bytes: the two reads must agree
+    exactly (the same arrays or the same error), else the AssertionError is the finding."""
+    from mocodec.codec.errors import MocodecError
+    from mocodec.formats import _text
+
+    error = None
+    try:
+        result = fn()
+        first = _summary(result[0])
+    except MocodecError as e:
+        error, first = e, f"{type(e).__name__}: {e}"
+    default, _text.CHUNK = _text.CHUNK, SMALL_CHUNK
+    try:
+        second = _summary(fn()[0])
+    except MocodecError as e:
+        second = f"{type(e).__name__}: {e}"
+    finally:
+        _text.CHUNK = default
+    assert first == second, f"reading in {SMALL_CHUNK}-byte chunks differs: {str(first)[:200]} / {str(second)[:200]}"
+    if error is not None:
+        raise error
+    return result
+
+
 def _run_bvh(data: bytes, tmp: Path):
     (tmp / "fuzz.bvh").write_bytes(data)
-    return _load(tmp / "fuzz.bvh")
+    return _chunked_alike(lambda: _load(tmp / "fuzz.bvh"))
 
 
 def _run_amc(data: bytes, tmp: Path):
     (tmp / "fuzz.amc").write_bytes(data)
     (tmp / "fuzz.asf").write_bytes((EXAMPLES / "09-run.asf").read_bytes())
-    return _load(tmp / "fuzz.amc", asf=tmp / "fuzz.asf")
+    return _chunked_alike(lambda: _load(tmp / "fuzz.amc", asf=tmp / "fuzz.asf"))
 
 
 def _run_asf(data: bytes, tmp: Path):

@@ -251,8 +251,10 @@ class Chunk:
         return self.data[self.start + self.starts[i]: self.start + self.ends[i]]
 
 
-def chunks(data: bytes, start: int, first_line: int, size: int = CHUNK):
-    """`Chunk` objects covering ``data[start:]``, each about ``size`` bytes of whole lines."""
+def chunks(data: bytes, start: int, first_line: int, size: int | None = None):
+    """`Chunk` objects covering ``data[start:]``, each about ``size`` (default `CHUNK`) bytes
+    of whole lines."""
+    size = size or CHUNK
     end = len(data)
     pos, line = start, first_line
     while pos < end:

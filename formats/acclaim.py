@@ -35,6 +35,7 @@ __all__ = ["read_asf", "read_amc", "find_asf", "choose_asf", "AsfSkeleton"]
 
 _ROT_DOFS = ("rx", "ry", "rz")
 _POS_DOFS = ("tx", "ty", "tz")
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")  # in a name that reaches a terminal
 _AXES = {"".join(p) for p in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")}
 # ``:units length L``: lengths are inches / L. CMU and HDM05 write 0.45; a scale outside this
 # range would make a unit of less than a micrometre or more than a kilometre.
@@ -177,6 +178,8 @@ def read_asf(path, found: str = "given") -> AsfSkeleton:
             elif key == "name":
                 if len(tokens) < 2:
                     raise ParseError("name without a value", spath, lineno)
+                if _CONTROL.search(tokens[1]):
+                    raise ParseError(f"bone name {tokens[1]!r} holds a control character", spath, lineno)
                 current["name"] = tokens[1]
             elif key == "direction":
                 current["direction"] = _numbers(tokens[1:], 3, "direction", spath, lineno)

@@ -39,6 +39,7 @@ _MOTION = re.compile(rb"[\r\n][ \t\x0b\x0c]*MOTION(?![^ \t\r\n\x0b\x0c])", re.IG
 _BLANKS = re.compile(rb"[ \t\r\n\x0b\x0c]*")
 _LINE_END = re.compile(rb"\r\n|\r|\n|\Z")
 _INT = re.compile(r"[0-9]+")
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")  # in a name that reaches a terminal
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
@@ -112,6 +113,8 @@ def _parse_hierarchy(header: str, path: str):
                 raise ParseError(f"{key} without a name", path, lineno)
             if name in index:
                 raise ParseError(f"joint name {name!r} is used twice", path, lineno)
+            if _CONTROL.search(name):
+                raise ParseError(f"joint name {name!r} holds a control character", path, lineno)
             index[name] = len(names)
             names.append(name)
             parents.append(stack[-1] if stack else -1)

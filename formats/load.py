@@ -24,7 +24,7 @@ from pathlib import Path
 from ..codec.clip import Clip
 from ..codec.errors import InvalidParameterError
 from ._text import check_input
-from .acclaim import check_fps, choose_asf, read_amc, read_asf
+from .acclaim import AsfSkeleton, check_fps, choose_asf, read_amc, read_asf
 from .bvh import read_bvh
 
 __all__ = ["load_clip", "load_motion", "load_with_source", "Source", "IgnoredOptionWarning", "MOCAP_SUFFIXES",
@@ -77,7 +77,8 @@ def load_with_source(path, *, asf=None, fps: float | None = None, units: str | N
     and what was chosen to read it (the ASF of an AMC, the options ignored).
 
     Args:
-        asf: AMC only: the skeleton file (default: found beside the AMC, see `acclaim.find_asf`).
+        asf: AMC only: the skeleton file, or an `AsfSkeleton` already read (default: found
+            near the AMC, see `acclaim.find_asf`).
         fps: AMC only: frames per second, 1/60 to 100,000 (default 120, as CMU and HDM05 record).
         units: BVH only: the length unit (default: guessed from the skeleton's height).
 
@@ -101,12 +102,13 @@ def load_with_source(path, *, asf=None, fps: float | None = None, units: str | N
 
         return read_c3d(p), Source(p, "c3d", ignored=ignored)
     rate = check_fps(120.0 if fps is None else fps)
-    if asf is None:
-        asf_path, found = choose_asf(p)
+    if isinstance(asf, AsfSkeleton):  # already read
+        skel = asf
     else:
-        asf_path, found = check_input(asf), "given"
-    clip = read_amc(p, asf=read_asf(asf_path, found=found), fps=rate)
-    return clip, Source(p, "amc", skeleton=asf_path, skeleton_found=found, ignored=ignored)
+        asf_path, found = choose_asf(p) if asf is None else (check_input(asf), "given")
+        skel = read_asf(asf_path, found=found)
+    clip = read_amc(p, asf=skel, fps=rate)
+    return clip, Source(p, "amc", skeleton=Path(skel.path), skeleton_found=skel.found, ignored=ignored)
 
 
 def load_clip(path, *, asf=None, fps: float | None = None, units: str | None = None) -> Clip:
