@@ -5,7 +5,8 @@
 
 Each case runs in a fresh child process (the given python, so ``--baseline`` measures whatever
 mocodec that interpreter imports): the wall time of one read (best of ``--repeat``) and the rise
-of the process's peak RSS above its RSS after imports (``ru_maxrss``), also as a multiple of the
+of the process's peak RSS (``VmHWM``, reset after the imports) above its RSS before the first
+read, also as a multiple of the
 size of the files read (the AMC and its ASF). A case that exceeds ``--timeout`` seconds, or
 ``--max-gb`` of address space, is reported as such. Cases:
 
@@ -44,7 +45,7 @@ def child(kind: str, path: str, asf: str | None, repeat: int) -> None:
 
     cap = int(float(os.environ.get("BENCH_MAX_GB", "6")) * 2**30)  # a MemoryError, not the OOM killer
     resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _reset_peak()
     best, error = float("inf"), None
     for _ in range(repeat):
         t = time.perf_counter()
@@ -55,8 +56,24 @@ def child(kind: str, path: str, asf: str | None, repeat: int) -> None:
         except MemoryError:
             error = "MemoryError"
         best = min(best, time.perf_counter() - t)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    peak = _status_kb("VmHWM")
     print(json.dumps({"seconds": best, "peak_mb": (peak - before) / 1024, "error": error}))
+
+
+def _status_kb(field: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise RuntimeError(f"no {field} in /proc/self/status")
+
+
+def _reset_peak() -> int:
+    """Reset the peak RSS (VmHWM) to the current RSS (Linux >= 4.0) and return it, in KiB: the
+    imports' own peak must not hide the read's."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    return _status_kb("VmRSS")
 
 
 def measure(python: str, kind: str, path: Path, asf: Path | None, repeat: int, timeout: float, max_gb: float) -> dict:
