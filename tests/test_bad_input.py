@@ -234,3 +234,11 @@ def test_clip_model_rejects_bad_arrays():
         Skeleton(names=("a", "b"), parents=np.array([1, -1]), offsets=np.zeros((2, 3)))
     with pytest.raises(InvalidClipError, match="used twice"):
         Skeleton(names=("a", "a"), parents=np.array([-1, 0]), offsets=np.zeros((2, 3)))
+
+
+def test_an_option_that_does_not_apply_is_a_one_line_warning(tmp_path, capsys):
+    p = write(tmp_path, GOOD)
+    assert main(["info", str(p), "--asf", str(tmp_path / "x.asf"), "--fps", "30"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and all(line.startswith("mocodec info: warning: " + str(p)) for line in err)
+    assert "--asf does not apply here" in err[0] and "--fps does not apply here" in err[1]

@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import traceback
+import warnings
 from pathlib import Path
 
 from ..codec.errors import MocodecError
@@ -113,7 +114,9 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.run(args)
+        with warnings.catch_warnings():  # a warning (an option that does not apply) is one line too
+            warnings.showwarning = lambda message, *_: print(f"mocodec {args.command}: warning: {message}", file=sys.stderr)
+            return args.run(args)
     except MocodecError as e:
         print(f"mocodec {args.command}: error: {e}", file=sys.stderr)
         return 1
