@@ -8,6 +8,29 @@ from __future__ import annotations
 
 import re
 
+# A small valid BVH: two joints, an end site, two frames (the base of the malformed-file tests)
+GOOD_BVH = """HIERARCHY
+ROOT Hips
+{
+\tOFFSET 0 0 0
+\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+\tJOINT Spine
+\t{
+\t\tOFFSET 0 10 0
+\t\tCHANNELS 3 Zrotation Xrotation Yrotation
+\t\tEnd Site
+\t\t{
+\t\t\tOFFSET 0 10 0
+\t\t}
+\t}
+}
+MOTION
+Frames: 2
+Frame Time: .0333333
+0 90 0 0 0 0 10 20 30
+1 90 0 5 0 0 11 21 31
+"""
+
 
 def bvh_wide(joints: int) -> bytes:
     """A root with ``joints - 1`` children, each a leaf with an End Site; one frame of zeros."""

@@ -8,27 +8,8 @@ from mocodec.formats.acclaim import read_amc
 from mocodec.formats.bvh import read_bvh
 from mocodec.tools.cli import main
 
-GOOD = """HIERARCHY
-ROOT Hips
-{
-\tOFFSET 0 0 0
-\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-\tJOINT Spine
-\t{
-\t\tOFFSET 0 10 0
-\t\tCHANNELS 3 Zrotation Xrotation Yrotation
-\t\tEnd Site
-\t\t{
-\t\t\tOFFSET 0 10 0
-\t\t}
-\t}
-}
-MOTION
-Frames: 2
-Frame Time: .0333333
-0 90 0 0 0 0 10 20 30
-1 90 0 5 0 0 11 21 31
-"""
+from crafted import GOOD_BVH as GOOD
+
 
 
 def write(tmp_path, text, name="clip.bvh"):

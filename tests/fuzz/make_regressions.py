@@ -22,27 +22,7 @@ OUT = HERE / "regressions"
 sys.path.insert(0, str(HERE.parent))
 import crafted  # noqa: E402
 
-BVH = """HIERARCHY
-ROOT Hips
-{
-\tOFFSET 0 0 0
-\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-\tJOINT Spine
-\t{
-\t\tOFFSET 0 10 0
-\t\tCHANNELS 3 Zrotation Xrotation Yrotation
-\t\tEnd Site
-\t\t{
-\t\t\tOFFSET 0 10 0
-\t\t}
-\t}
-}
-MOTION
-Frames: 2
-Frame Time: .0333333
-0 90 0 0 0 0 10 20 30
-1 90 0 5 0 0 11 21 31
-"""
+BVH = crafted.GOOD_BVH
 AMC = (HERE.parents[1] / "tools" / "examples" / "09_06-run.amc").read_text(encoding="latin-1")
 ASF = (HERE.parents[1] / "tools" / "examples" / "09-run.asf").read_text(encoding="latin-1")
 
