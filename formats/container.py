@@ -18,7 +18,6 @@ them); this module only stores, finds and checks them.
 from __future__ import annotations
 
 import json
-import re
 import zlib
 from collections import Counter, OrderedDict
 from contextlib import contextmanager
@@ -32,22 +31,14 @@ from ..codec.decoder import ClipDecoder, read_skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
-                             train_dictionary, zstd_level)
+                             train_dictionary, unpack_meta, zstd_level)
 from .atomic import atomic_path
+from .names import clip_name
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "write_archive", "Archive", "SUFFIX"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "write_archive", "read_encoded", "Archive", "SUFFIX"]
 
 FORMAT_NAME = "mocodec"
 SUFFIX = ".mch5"
-
-
-def _clip_name(name: str, taken: set) -> str:
-    base = re.sub(r"[/\\.\s]+", "_", name).strip("_") or "clip"
-    out, n = base, 2
-    while out in taken:
-        out, n = f"{base}_{n}", n + 1
-    taken.add(out)
-    return out
 
 
 def _fixed(text: str):
@@ -65,19 +56,32 @@ def _text(value) -> str:
     return str(value)
 
 
-def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None) -> dict:
-    """Write clips into one new file at ``path`` atomically; returns their stored names.
+def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None, names: list[str] | None = None,
+                  share_skeletons: bool = True) -> dict:
+    """Write clips into one new file at ``path`` atomically; returns what each part costs in it.
 
     ``dictionary``: compress the clips' frames with a zstd dictionary trained on them, stored
     once in the file (SPEC 3.1). None (default): for 8 clips or more, when that makes the file
-    1 % smaller; True: whenever one can be trained; False: never.
+    1 % smaller; True: whenever one can be trained; False: never. ``names``: the stored name of
+    each clip (unique; default: each clip's name made safe by `clip_name`, numbered past
+    repeats). ``share_skeletons``: store a skeleton two or more clips share once (SPEC 4.1);
+    False keeps every clip's frames exactly as the encoder made them (with ``dictionary=False``).
+
+    Returns ``{"names": [...], "clip_bytes": [...]`` (each clip's stored frames, after shared
+    skeletons and the dictionary), ``"skeletons", "skeleton_count", "dictionary", "catalog"``
+    (stored bytes of what the clips share), ``"catalog_crc32", "file_bytes"}``; the file's
+    size less all those is HDF5's own structure.
     """
     import h5py
 
     if not clips:
         raise InvalidParameterError("nothing to write: no clips")
-    names = {}
-    taken: set = set()
+    if names is None:
+        taken: set = set()
+        names = [clip_name(enc.name, taken) for enc in clips]
+    elif len(names) != len(clips) or len(set(names)) != len(names) or any(clip_name(n, set()) != n for n in names):
+        raise InvalidParameterError(f"{path}: the stored names must be one per clip, unique and safe (names.clip_name), "
+                                    f"got {names!r:.200}")
     with atomic_path(path) as tmp:
         # 1.10 object headers (the newest that SPEC.md promises readers: no later feature slips in with
         # a newer libhdf5) and no metadata block aggregation keep a small file small;
@@ -92,12 +96,15 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
             shared = len(configs) == 1
             # a skeleton that two or more clips share is stored once, in /skeletons
             skeleton_of = [json.dumps(enc.meta["skeleton"], sort_keys=True) for enc in clips]
-            counts = Counter(skeleton_of)
+            counts = Counter(skeleton_of) if share_skeletons else Counter()
             refs = {key: str(n) for n, key in enumerate(k for k, c in counts.items() if c >= 2)}
+            skeleton_bytes = 0
             if refs:
                 sg = f.create_group("skeletons")
                 for key, ref in refs.items():
-                    _write_frame(sg, ref, compress(pack_meta({"skeleton": json.loads(key)})))
+                    frame = compress(pack_meta({"skeleton": json.loads(key)}))
+                    _write_frame(sg, ref, frame)
+                    skeleton_bytes += len(frame)
             levels = [zstd_level(enc.config["settings"].get("effort")) for enc in clips]
             stored = []
             for enc, key, level in zip(clips, skeleton_of, levels):
@@ -110,15 +117,17 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
             use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
             trained = train_dictionary(stored, max(levels), always=dictionary is True) if use else None
+            dictionary_bytes = 0
             if trained is not None:
                 content, stored = trained
-                _write_frame(f, "dictionary", compress(content))
+                frame = compress(content)
+                _write_frame(f, "dictionary", frame)
+                dictionary_bytes = len(frame)
             # every clip's frames back to back in /frames, and one catalog frame naming each
             # clip's rows of the index: one dataset for any number of clips (SPEC 2). The
             # catalog is an attribute of /frames, in the header space HDF5 reserves anyway.
             entries, rows, parts, offset = [], [], [], 0
-            for enc, frames in zip(clips, stored):
-                name = _clip_name(enc.name, taken)
+            for enc, frames, name in zip(clips, stored, names):
                 entry = {"name": name, "rows": [len(rows), len(rows) + len(frames)]}
                 if not shared:
                     entry["config"] = enc.config
@@ -127,7 +136,6 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     rows.append((offset, len(b), zlib.crc32(b), first))
                     offset += len(b)
                 parts.append(b"".join(frames))
-                names[enc.name] = name
             catalog = {"clips": entries} | ({"config": clips[0].config} if shared else {})
             text = json.dumps(catalog, sort_keys=True, separators=(",", ":")).encode("utf-8")
             index = np.array(rows, dtype="<u8").reshape(-1, 4)
@@ -137,7 +145,31 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
             ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
             for key, value in root.items():
                 f.attrs[key] = value
-    return names
+        file_bytes = tmp.stat().st_size
+    return {"names": list(names), "clip_bytes": [len(p) for p in parts], "skeletons": skeleton_bytes,
+            "skeleton_count": len(refs), "dictionary": dictionary_bytes, "catalog": len(frame),
+            "catalog_crc32": zlib.crc32(frame), "file_bytes": file_bytes}
+
+
+def read_encoded(archive: "Archive", name: str) -> EncodedClip:
+    """A clip of a file written with ``dictionary=False, share_skeletons=False`` (a partial
+    output, see `tools.codec_cmd`) as the `EncodedClip` the encoder made: its frames exactly as
+    stored. FormatError for a clip whose frames were changed by sharing (a dictionary or a
+    shared skeleton): those are not the encoder's bytes."""
+    where = f"{archive.path}: clip {name!r}"
+    if archive._dctx is not None:
+        raise FormatError(f"{archive.path}: its frames use a zstd dictionary; not a partial output")
+    dec = archive.decoder(name)  # checks the metadata
+    _, index, _ = archive._dataset(name)
+    frames = [archive._frame(name, r) for r in range(index.shape[0])]
+    meta = unpack_meta(decompress(frames[0], where), where)
+    if "skeleton_ref" in meta:
+        raise FormatError(f"{where} shares its skeleton; not a partial output")
+    config = archive._entries[name].get("config", archive._config)
+    if not isinstance(config, dict) or not isinstance(config.get("settings"), dict):
+        raise FormatError(f"{where}: the catalog does not say which settings made it; not a partial output")
+    return EncodedClip(meta["name"], frames, [int(x) for x in index[:, 3]], config, meta,
+                       raw_bytes=dec.frame_count * dec.skeleton.joint_count * 7 * 4)
 
 
 # A dataset this small is kept in its object header (HDF5's compact layout): no block of its
@@ -207,11 +239,20 @@ def _verified(frame: bytes, crc: int, what: str) -> bytes:
 
 
 class Archive:
-    """A mocodec file open for reading: ``with Archive(path) as a: clip = a.decode(a.names[0])``.
+    """A mocodec file open for reading: ``with Archive(path) as a: clip = a.decode(a.names[0])``;
+    for a collection folder, a `collection.Collection`, which reads the same way.
 
     Opening checks the format name and version; every frame's CRC-32 is checked before it is
     decompressed. Decoded chunks of the last few clips are cached for `pose`.
     """
+
+    def __new__(cls, path, *args, **kwargs):
+        # a collection folder (formats/collection.py) reads like one file
+        from .collection import Collection, is_collection
+
+        if cls is Archive and is_collection(path):
+            return Collection(path, Archive)
+        return super().__new__(cls)
 
     def __init__(self, path):
         import h5py
@@ -280,6 +321,7 @@ class Archive:
             raise FormatError(f"{where} is malformed: catalog must be 1-D uint8 and catalog_crc32 an integer")
         data = decompress(_verified(raw.tobytes(), int(crc), where), where)
         self.catalog_bytes = int(raw.size)  # stored, compressed
+        self.catalog_crc32 = int(crc)  # what a collection's index records of this file
         n = int.from_bytes(data[:4], "little")
         if len(data) < 4 + n or (len(data) - 4 - n) % 32:
             raise FormatError(f"{where} is malformed: its index is not whole rows of 4 u64")

@@ -4,21 +4,24 @@ from __future__ import annotations
 
 import json
 import re
+import signal
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..codec.encoder import DEFAULT_METHOD, EncoderSettings, encode
+from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
 from ..formats.atomic import refuse_overwrite_input
 from ..formats.bvh import write_bvh
-from ..formats.container import SUFFIX, Archive, write_archive
-from ..formats.load import find_mocap_files
-from .inputs import add_input_options, read_input
-from .parallel import ProgressBar
+from ..formats.collection import INDEX_NAME, SHARD_CLIPS, is_collection
+from ..formats.container import SUFFIX, Archive
+from .batch import Stopped, Target, find_inputs, plan_names, run_targets
+from .cluster import connect, encode_collection
+from .inputs import add_input_options
+from .parallel import ProgressBar, default_jobs
 
 __all__ = ["parse_length_mm", "add_parsers", "is_container", "pick_clip", "container_info", "format_container_info"]
 
@@ -41,6 +44,8 @@ def parse_length_mm(text: str) -> float:
 
 
 def is_container(path) -> bool:
+    if is_collection(path):
+        return True
     try:
         with open(path, "rb") as f:
             return f.read(8) == HDF5_SIGNATURE
@@ -60,74 +65,181 @@ def settings_from_args(args) -> EncoderSettings:
     )
 
 
-def encode_row(clip, enc, seconds: float, source_bytes: int | None) -> dict:
-    meta = enc.meta
-    return {
-        "clip": clip.name,
-        "frames": clip.frame_count,
-        "joints": clip.joint_count,
-        "bytes": enc.size,
-        "raw_bytes": enc.raw_bytes,
-        "ratio": enc.raw_bytes / enc.size,
-        "source_bytes": source_bytes,
-        "keyframes": meta["keyframe_count"],
-        "max_error_mm": meta["max_error_mm"],
-        "worst_joint": meta["worst_joint"],
-        "worst_frame": meta["worst_frame"],
-        "encode_seconds": seconds,
-    }
+def _bytes_line(summary: dict) -> tuple[int, str]:
+    """(shared bytes of one written file, what they are): dictionary, shared skeletons, catalog,
+    and HDF5's own structure (the rest of the file)."""
+    clips = sum(summary["clip_bytes"])
+    rest = summary["file_bytes"] - clips - summary["dictionary"] - summary["skeletons"] - summary["catalog"]
+    count = summary.get("skeleton_count")
+    parts = [f"zstd dictionary {summary['dictionary']:,}" if summary["dictionary"] else "",
+             (f"{count} shared skeleton{'s' if count != 1 else ''} " if count else "shared skeletons ") + f"{summary['skeletons']:,}"
+             if summary["skeletons"] else "",
+             f"catalog {summary['catalog']:,}", f"HDF5 structure {rest:,}"]
+    return summary["file_bytes"] - clips, ", ".join(p for p in parts if p)
+
+
+def _clip_line(row: dict, done: int, total: int, bound: float) -> str:
+    head = f"[{done:>{len(str(total))}}/{total}]"
+    if "error" in row:
+        return f"{head} skipped {row['error']}"
+    took = "resumed" if row["encode_seconds"] is None else f"{row['encode_seconds']:.2f} s"
+    return (f"{head} {row['clip']}: {row['frames']} frames, {row['plan']}, worst error {row['max_error_mm']:.4f} mm "
+            f"({row['worst_joint']}, frame {row['worst_frame']}) within {bound:g} mm, {took}")
+
+
+def _table(rows: list[dict]) -> list[str]:
+    """Each clip's cost in the file: its frames after shared skeletons and the dictionary."""
+    width = max([4] + [len(r["clip"]) for r in rows])
+    plan = max([4] + [len(r["plan"]) for r in rows])
+    lines = [f"  {'clip':{width}} {'frames':>7}  {'plan':{plan}} {'bytes':>10} {'ratio':>7} {'vs source':>9}"]
+    for r in rows:
+        src = f"{r['source_bytes'] / r['bytes']:>8.1f}:1" if r.get("source_bytes") else f"{'-':>9}"
+        lines.append(f"  {r['clip']:{width}} {r['frames']:>7}  {r['plan']:{plan}} {r['bytes']:>10,} "
+                     f"{r['ratio']:>5.1f}:1 {src}")
+    return lines
+
+
+def _kept(stop: Stopped, into: Path | None, out: Path | None) -> str:
+    """What an interrupted or failed encode kept, and how to go on."""
+    kept = [f"{p} ({n} clip{'s' if n != 1 else ''}, a readable archive of them)" for p, n in stop.partials]
+    if into is not None and stop.written:
+        kept.insert(0, f"{len(stop.written)} shard{'s' if len(stop.written) != 1 else ''} in {into} "
+                       f"({', '.join(Path(w['path']).name for w in stop.written[:3])}{', ...' if len(stop.written) > 3 else ''}; "
+                       "not yet in its index, so the collection is as it was)")
+    left = stop.total - stop.finished
+    if not kept:
+        return f"{stop.finished} of {stop.total} clips finished; nothing kept"
+    goal = f"write {out}" if out is not None else f"add the clips to {into}"
+    return (f"{stop.finished} of {stop.total} clips finished, kept in {' and '.join(kept)}. Run the same command with "
+            f"--resume to encode the other {left} and {goal}")
 
 
 def cmd_encode(args) -> int:
-    *given, out = args.paths
-    if not given:
-        raise InvalidParameterError("give at least one input file and then the output file")
-    if Path(out).suffix.lower() != SUFFIX:
-        raise InvalidParameterError(f"{out}: the output must be a {SUFFIX} file (the last path is the output)")
-    # folders contribute their BVH and AMC files (C3D holds no skeleton); a file named is kept
-    named = {str(Path(g)) for g in given}
-    inputs = [p for p in find_mocap_files(given) if p.suffix.lower() != ".c3d" or str(p) in named]
+    into = Path(args.into) if args.into else None
+    if into is None:
+        *given, out = args.paths
+        if not given:
+            raise InvalidParameterError("give at least one input file and then the output file (or --into COLLECTION)")
+        out = Path(out)
+        if out.suffix.lower() != SUFFIX:
+            raise InvalidParameterError(f"{out}: the output must be a {SUFFIX} file (the last path is the output; "
+                                        "--into COLLECTION adds to a collection folder)")
+    else:
+        given, out = args.paths, None
+        if args.paths[-1].lower().endswith(SUFFIX) and not Path(args.paths[-1]).exists():
+            raise InvalidParameterError(f"{args.paths[-1]}: with --into, every path is an input (and this one does not exist)")
+    if args.scheduler and into is None:
+        raise InvalidParameterError("--scheduler encodes a collection: give --into COLLECTION")
+    if args.shard_clips is not None and into is None:
+        raise InvalidParameterError("--shard-clips applies to --into COLLECTION")
+    if args.jobs is not None and args.jobs < 1:
+        raise InvalidParameterError(f"--jobs must be 1 or more, got {args.jobs}")
+    inputs = find_inputs(given)
     if not inputs:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, given)))
-    refuse_overwrite_input(out, inputs)
+    if out is not None:
+        refuse_overwrite_input(out, inputs)
     settings = settings_from_args(args)
-    encoded, rows, skipped = [], [], []
-    bar = ProgressBar(len(inputs), "encode", len(inputs) > 1 and sys.stderr.isatty())
-    for path in inputs:
-        try:
-            clip = read_input(args, path)
-            t = time.perf_counter()
-            enc = encode(clip, settings, source={"file": Path(path).name, "bytes": Path(path).stat().st_size})
-        except MocodecError as e:
-            message = str(e) if str(path) in str(e) else f"{path}: {e}"  # every message names its file
-            if not args.skip_bad:
-                bar.close()
-                e.args = (message + (" (--skip-bad encodes the other files and lists this one)" if len(inputs) > 1 else ""),)
-                raise
-            skipped.append({"file": str(path), "error": message})
-            bar.update()
-            continue
-        rows.append(encode_row(clip, enc, time.perf_counter() - t, Path(path).stat().st_size))
-        encoded.append(enc)
-        bar.update()
-    bar.close()
-    if not encoded:
-        raise InvalidParameterError(f"no input could be encoded ({len(skipped)} skipped; the first: {skipped[0]['error']})")
-    write_archive(out, encoded)
-    total = Path(out).stat().st_size
+    read_opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
+    bars = []  # made at the first clip, which brings the count (less inputs already in a collection)
+
+    def on_clip(row, done, total):
+        if not bars:
+            bars.append(ProgressBar(total, "encode", sys.stderr.isatty() and total > 1, lines=args.json))
+            bars[0].done = done - 1
+        bars[0].update(row.get("clip", ""))
+        if not args.json:
+            bars[0].write(_clip_line(row, done, total, settings.max_error_mm))
+
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a batch system's time limit stops like Ctrl-C
+    try:
+        if into is None:
+            targets = [Target(out, inputs, plan_names([p.stem for p in inputs]))]
+            written, skipped = run_targets(targets, settings, read_opts, jobs=args.jobs, skip_bad=args.skip_bad,
+                                           resume=args.resume, on_clip=on_clip)
+            if not written:
+                raise InvalidParameterError(f"no input could be encoded ({len(skipped)} skipped; the first: {skipped[0]['error']})")
+            result = {"output": str(out), "file_bytes": written[0]["summary"]["file_bytes"], "clips": written[0]["rows"],
+                      "shared": _shared(written[0]["summary"]), "skipped": skipped}
+        else:
+            client = connect(args.scheduler) if args.scheduler else None
+            try:
+                res = encode_collection(given, into, settings, client=client, jobs=args.jobs, resume=args.resume,
+                                        shard_clips=args.shard_clips or SHARD_CLIPS, skip_bad=args.skip_bad,
+                                        read_options=read_opts, on_clip=on_clip)
+            finally:
+                if client is not None:
+                    client.close()
+            result = {"collection": str(into), "shards": [{"file": Path(w["path"]).name, "clips": len(w["rows"]),
+                                                           "file_bytes": w["summary"]["file_bytes"], "shared": _shared(w["summary"]),
+                                                           "resumed": w["reused"]} for w in res["shards"]],
+                      "index_bytes": res["index_bytes"], "clips": res["rows"], "already_in": res["present"],
+                      "skipped": res["skipped"]}
+    except Stopped as stop:
+        for b in bars:
+            b.close()
+        kept = _kept(stop, into, out)
+        if stop.reason is None:
+            print(f"mocodec encode: interrupted: {kept}", file=sys.stderr)
+            return 130
+        if isinstance(stop.reason, MocodecError):
+            raise type(stop.reason)(f"{stop.reason}; {kept}") from None
+        print(f"mocodec encode: stopped by the error below: {kept}", file=sys.stderr)
+        raise stop.reason from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for b in bars:
+            b.close()
     if args.json:
-        print(json.dumps({"output": str(out), "file_bytes": total, "clips": rows, "skipped": skipped}, indent=2))
+        print(json.dumps(result, indent=2))
         return 0
-    for s in skipped:
+    for s in result["skipped"]:
         print(f"skipped {s['error']}", file=sys.stderr)
-    for r in rows:
-        print(f"{r['clip']}: {r['frames']} frames, {r['bytes']:,} bytes, ratio {r['ratio']:.1f}:1 against raw float32 "
-              f"({r['source_bytes'] / r['bytes']:.1f}:1 against the source file), {r['keyframes']} keyframes, "
-              f"worst error {r['max_error_mm']:.4f} mm ({r['worst_joint']}, frame {r['worst_frame']}) "
-              f"within {settings.max_error_mm:g} mm, {r['encode_seconds']:.2f} s")
-    print(f"wrote {out} ({total:,} bytes, {len(rows)} clip{'s' if len(rows) != 1 else ''}"
-          f"{f'; {len(skipped)} file(s) skipped' if skipped else ''})")
+    if into is None:
+        w = written[0]
+        shared, what = _bytes_line(w["summary"])
+        print(f"wrote {out}: {len(w['rows'])} clip{'s' if len(w['rows']) != 1 else ''}, {w['summary']['file_bytes']:,} bytes"
+              f"{f' ({len(skipped)} file(s) skipped)' if skipped else ''}")
+        table = _table(w["rows"])
+        print("\n".join(table + _sums(w, table)))
+        return 0
+    for p in res["present"]:
+        print(f"{p['input']}: already in {into} (clip {p['clip']!r}, {p['shard']}); left out")
+    if not res["shards"]:
+        print(f"{into}: nothing to add")
+        return 0
+    print(f"added {len(res['rows'])} clips to {into} in {len(res['shards'])} new shard{'s' if len(res['shards']) != 1 else ''}"
+          + (f" ({len(res['skipped'])} file(s) skipped)" if res["skipped"] else ""))
+    table = _table(res["rows"])
+    print("\n".join(table))
+    for w in res["shards"]:
+        print("\n".join(_sums(w, table, f"{Path(w['path']).name}{' (resumed)' if w['reused'] else ''}")))
+    with Archive(into) as coll:
+        print(f"  {into}/{INDEX_NAME}: {res['index_bytes']:,} bytes; {into} now holds {len(coll.names)} clips in "
+              f"{len(coll.shards)} shards, {coll.file_bytes:,} bytes")
     return 0
+
+
+def _sums(w: dict, table: list, name: str = "file") -> list[str]:
+    """Three lines that add a written file up: its clips' frames, the shared bytes, the file;
+    the figures under the table's bytes column."""
+    summary = w["summary"]
+    shared, what = _bytes_line(summary)
+    edge = table[0].index(" bytes") + len(" bytes")  # the bytes column's right edge
+    label = edge - 2 - 12
+    clips = f"{(name + ': ') if name != 'file' else ''}{len(w['rows'])} clips' frames"
+    return [f"  {clips:{label}}{sum(summary['clip_bytes']):>12,}  (after shared skeletons and the dictionary)",
+            f"  {'+ shared':{label}}{shared:>12,}  ({what})",
+            f"  {'= ' + name:{label}}{summary['file_bytes']:>12,}"]
+
+
+def _shared(summary: dict) -> dict:
+    rest = summary["file_bytes"] - sum(summary["clip_bytes"]) - summary["dictionary"] - summary["skeletons"] - summary["catalog"]
+    return {"dictionary": summary["dictionary"], "skeletons": summary["skeletons"], "catalog": summary["catalog"], "hdf5": rest}
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def parse_frames(text: str | None):
@@ -205,12 +317,13 @@ def container_info(path) -> dict:
         clips = [arc.info(n) | {"stored_name": n} for n in arc.names]
         shared = arc.shared_bytes()
         catalog = arc.catalog_bytes
-    size = os.path.getsize(path)
+        index = getattr(arc, "index_bytes", 0)  # a collection's index file
+        size = arc.file_bytes if index else os.path.getsize(path)
     payload = sum(c["bytes"] for c in clips)
     for c in clips:
         c["ratio"] = c["frame_count"] * c["joint_count"] * 28 / c["bytes"]
     return {"path": str(path), "file_bytes": size, "payload_bytes": payload, "shared_bytes": shared,
-            "catalog_bytes": catalog, "clips": clips}
+            "catalog_bytes": catalog, "clips": clips} | ({"index_bytes": index} if index else {})
 
 
 def format_container_info(info: dict) -> str:
@@ -218,9 +331,9 @@ def format_container_info(info: dict) -> str:
     shared = sum(sh.values())
     parts = [f"{sh['skeletons']:,} shared skeletons" if sh["skeletons"] else "",
              f"{sh['dictionary']:,} zstd dictionary" if sh["dictionary"] else "",
-             f"{info['catalog_bytes']:,} catalog"]
+             f"{info['catalog_bytes']:,} catalog", f"{info['index_bytes']:,} collection index" if "index_bytes" in info else ""]
     parts = ", ".join(p for p in parts if p)
-    rest = info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"]
+    rest = info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"] - info.get("index_bytes", 0)
     lines = [f"{info['path']}: {len(info['clips'])} clip(s), {info['file_bytes']:,} bytes "
              f"({parts}, {rest:,} HDF5 structure and attributes)"]
     for c in info["clips"]:
@@ -233,12 +346,34 @@ def format_container_info(info: dict) -> str:
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("encode", help="compress mocap files into a .mch5 file under an error bound",
-                       description="Compress BVH or ASF/AMC clips into one .mch5 file. Every joint of every frame "
-                                   "is guaranteed within the error bound (ACL's metric: virtual vertices 3 cm "
-                                   "along each joint's axes, object space).")
+    p = sub.add_parser("encode", help="compress mocap files into a .mch5 file, or add them to a collection, under an error bound",
+                       description="Compress BVH or ASF/AMC clips into one .mch5 file, or add them as a new shard to a "
+                                   "collection (--into). Every joint of every frame is guaranteed within the error bound "
+                                   "(ACL's metric: virtual vertices 3 cm along each joint's axes, object space). Clips are "
+                                   "encoded on every core; the file is the same whatever --jobs. Ctrl-C (or SIGTERM, or "
+                                   "a failed input) keeps every finished clip in OUT.partial.mch5, a readable archive of "
+                                   "them; the same command with --resume encodes the rest and writes the file an "
+                                   "uninterrupted run writes.")
     p.add_argument("paths", nargs="+", metavar="PATH",
-                   help="input files or folders (searched for BVH and AMC), then the output .mch5; several clips make an archive")
+                   help="input files or folders (searched for BVH and AMC), then the output .mch5 (none with --into); "
+                        "several clips make an archive")
+    p.add_argument("--into", metavar="COLLECTION", default=None,
+                   help="add the clips to the collection folder COLLECTION (made when new) as new shards, then update "
+                        "its index in one atomic step: a crash at any moment leaves the collection as it was. Clip names "
+                        "are unique in a collection: a name it already holds is refused (default: write one file)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help=f"worker processes (default: all cores, {default_jobs()} here); the output does not depend on it")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from an interrupted run of the same command: keep the clips of OUT.partial.mch5 (and, "
+                        "with --into, the shards already written and inputs already in the collection, same file and "
+                        "settings) and encode only the rest (default: a leftover partial output stops the command, "
+                        "never dropped unasked)")
+    p.add_argument("--shard-clips", type=int, default=None, metavar="N",
+                   help=f"with --into: clips per new shard, at most (default: {SHARD_CLIPS}); inputs are grouped in order")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="with --into: encode on a Dask cluster, a shard per task, each worker writing its shards "
+                        "(tcp://HOST:8786, or a scheduler JSON file; needs pip install 'mocodec[cluster]'; the inputs "
+                        "and COLLECTION must be on a file system every worker shares; default: this machine)")
     p.add_argument("--max-error", default="0.1mm", metavar="VALUE[mm|cm|m]",
                    help="the error bound (default: 0.1mm, ACL's 0.01 cm target; a bare number is mm)")
     g = p.add_mutually_exclusive_group()
