@@ -34,7 +34,7 @@ from pathlib import Path
 from ..codec.encoder import WRITER
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from .atomic import atomic_writer
-from .names import is_clip_name, is_shard_file
+from .names import is_safe_name, is_shard_file
 
 __all__ = ["INDEX_NAME", "COLLECTION_FORMAT", "COLLECTION_VERSION", "Shard", "Collection", "is_collection",
            "read_index", "write_index", "shard_files", "SHARD_CLIPS"]
@@ -81,10 +81,10 @@ def _shard(entry, where: str) -> Shard:
     if not (_is_int(entry.get("bytes"), 0, 1 << 62) and _is_int(entry.get("catalog_crc32"), 0, 0xFFFFFFFF)):
         raise FormatError(f"{where}: shard {file}: bytes and catalog_crc32 must be non-negative integers")
     if not (isinstance(clips, list) and clips and isinstance(frames, list) and len(frames) == len(clips)
-            and all(is_clip_name(c) for c in clips)
+            and all(is_safe_name(c) for c in clips)
             and all(_is_int(t, 1, 1 << 62) for t in frames)):
-        raise FormatError(f"{where}: shard {file}: clips must be a non-empty list of safe clip names "
-                          "and frames one positive integer per clip")
+        raise FormatError(f"{where}: shard {file}: clips must be a non-empty list of clip names (no separator, "
+                          "'..' or control character) and frames one positive integer per clip")
     return Shard(file, entry["bytes"], entry["catalog_crc32"], tuple(clips), tuple(frames))
 
 
@@ -132,9 +132,25 @@ def write_index(folder, shards: list[Shard]) -> int:
     """Replace the collection's index by one naming ``shards``, atomically (a temporary file,
     fsync, one rename); returns its size in bytes. Every shard must already be complete."""
     data = index_bytes(shards)
+    _sync_folder(folder)  # the new shards' names on storage before an index names them
     with atomic_writer(Path(folder) / INDEX_NAME, "wb") as f:
         f.write(data)
+    _sync_folder(folder)
     return len(data)
+
+
+def _sync_folder(folder) -> None:
+    """fsync a folder: the renames in it reach storage (where the system allows it)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # not every file system syncs a folder
+        pass
+    finally:
+        os.close(fd)
 
 
 class _Folder:

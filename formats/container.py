@@ -18,6 +18,7 @@ them); this module only stores, finds and checks them.
 from __future__ import annotations
 
 import json
+import os
 import zlib
 from collections import Counter, OrderedDict
 from contextlib import contextmanager
@@ -145,10 +146,19 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
             ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
             for key, value in root.items():
                 f.attrs[key] = value
+        _flush(tmp)  # on storage before its name is (a collection's index may name it next)
         file_bytes = tmp.stat().st_size
     return {"names": list(names), "clip_bytes": [len(p) for p in parts], "skeletons": skeleton_bytes,
             "skeleton_count": len(refs), "dictionary": dictionary_bytes, "catalog": len(frame),
             "catalog_crc32": zlib.crc32(frame), "file_bytes": file_bytes}
+
+
+def _flush(path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def read_encoded(archive: "Archive", name: str) -> EncodedClip:

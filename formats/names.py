@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["clip_name", "is_clip_name", "is_shard_file"]
+__all__ = ["clip_name", "is_safe_name", "is_shard_file"]
 
 _UNSAFE = re.compile(r"[/\\.\s\x00-\x1f\x7f]+")
 _SHARD_FILE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,250}\.mch5")
@@ -23,10 +23,11 @@ def clip_name(name: str, taken: set) -> str:
     return out
 
 
-def is_clip_name(name) -> bool:
-    """True for a name `clip_name` could have written: a non-empty string, no separator, dot,
-    whitespace or control character, no leading or trailing ``_``."""
-    return isinstance(name, str) and bool(name) and clip_name(name, set()) == name
+def is_safe_name(name) -> bool:
+    """True for a clip name a reader may turn into a file name: a non-empty string with no path
+    separator, no ``..``, no NUL or other control character (SPEC 9.1)."""
+    return (isinstance(name, str) and bool(name) and "/" not in name and "\\" not in name and ".." not in name
+            and not any(ord(c) < 0x20 or ord(c) == 0x7F for c in name))
 
 
 def is_shard_file(name) -> bool:

@@ -139,8 +139,58 @@ def _metadata(data):
     return meta
 
 
+def decode_collection(folder) -> dict:
+    """SPEC 9: every clip of a collection folder, shard by shard, each shard checked against the index."""
+    import os
+    import re
+
+    folder = os.path.realpath(folder)
+    with open(os.path.join(folder, "index.mcc"), "rb") as f:
+        data = f.read()
+    line, sep, body = data.partition(b"\n")
+    m = re.fullmatch(rb"mocodec-collection ([0-9]+) ([0-9a-f]{8})", line)
+    if not m or sep != b"\n":
+        raise SpecError("index first line")
+    if int(m.group(1)) != 1:
+        raise SpecError("collection version")
+    if zlib.crc32(body) != int(m.group(2), 16):
+        raise SpecError("index crc")
+    shards = json.loads(body)["shards"]
+    if not shards:
+        raise SpecError("no shards")
+    out, files = {}, set()
+    for s in shards:
+        name = s["file"]
+        if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,250}\.mch5", name) or ".." in name or name in files:
+            raise SpecError("shard file name")
+        files.add(name)
+        for c in s["clips"]:
+            if not c or "/" in c or "\\" in c or ".." in c or any(ord(x) < 32 or ord(x) == 127 for x in c) or c in out:
+                raise SpecError("clip name")
+            out[c] = None
+        path = os.path.realpath(os.path.join(folder, name))
+        if os.path.dirname(path) != folder:
+            raise SpecError("shard outside the folder")
+        if not os.path.isfile(path):
+            raise SpecError("shard missing")
+        if os.path.getsize(path) != s["bytes"]:
+            raise SpecError("shard size")
+        with h5py.File(path, "r") as f:
+            if int(f["frames"].attrs["catalog_crc32"]) != s["catalog_crc32"]:
+                raise SpecError("shard catalog crc")
+        clips = decode_file(path)
+        if list(clips) != s["clips"]:
+            raise SpecError("shard clips")
+        out.update(clips)
+    return out
+
+
 def decode_file(path) -> dict:
-    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}."""
+    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}; a folder is a collection (SPEC 9)."""
+    import os
+
+    if os.path.isdir(path):
+        return decode_collection(path)
     out = {}
     with h5py.File(path, "r") as f:
         if _text(f.attrs["format"]) != "mocodec":

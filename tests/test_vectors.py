@@ -15,7 +15,7 @@ from mocodec.codec.metrics import shell_errors
 import spec_decoder
 
 VECTORS = Path(__file__).parent / "vectors"
-VALID = sorted((VECTORS / "valid").glob("*.mch5"))
+VALID = sorted((VECTORS / "valid").glob("*.mch5")) + sorted(p for p in (VECTORS / "valid").iterdir() if p.is_dir())  # files, collections
 MANIFEST = json.loads((VECTORS / "invalid" / "manifest.json").read_text())
 
 
@@ -25,6 +25,7 @@ def expected(path):
 
 def test_vectors_exist():
     assert len(VALID) >= 4 and len(MANIFEST) >= 6
+    assert any(p.is_dir() for p in VALID) and sum(n.startswith("collection_") for n in MANIFEST) >= 8  # SPEC 9
 
 
 @pytest.mark.parametrize("path", VALID, ids=[p.name for p in VALID])
@@ -76,7 +77,7 @@ def test_invalid_vector_is_rejected(name):
     with pytest.raises(spec_decoder.SpecError if name != "truncated.mch5" and name != "not_hdf5.mch5" else OSError):
         try:
             spec_decoder.decode_file(VECTORS / "invalid" / name)
-        except (KeyError, ValueError) as e:  # the minimal decoder's own way of failing
+        except (KeyError, ValueError, TypeError) as e:  # the minimal decoder's own way of failing
             raise spec_decoder.SpecError(str(e)) from None
 
 
@@ -119,6 +120,6 @@ def test_files_use_only_hdf5_1_10_structures(tmp_path):
 
     out = tmp_path / "fresh.mch5"
     write_archive(out, [encode(load(VECTORS / "valid" / "run30.bvh"))])
-    for path in [out, *VALID]:
+    for path in [out, *(p for v in VALID for p in (sorted(v.glob("*.mch5")) if v.is_dir() else [v]))]:
         head = path.read_bytes()[:9]
         assert head[:8] == b"\x89HDF\r\n\x1a\n" and head[8] <= 3  # superblock version 3 is 1.10's

@@ -13,6 +13,7 @@ bucket), and workers should run one thread each (``--nthreads 1``): the encoder 
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from ..codec.encoder import EncoderSettings
@@ -96,12 +97,46 @@ def encode_collection(inputs, collection, settings: EncoderSettings | None = Non
     files = find_inputs(inputs)
     if not files:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, inputs)))
+    _existing(folder)  # a bad folder fails before anything is made
+    new = not folder.exists()
+    folder.mkdir(exist_ok=True)
+    try:
+        with _writer_lock(folder):
+            return _encode_collection(files, folder, settings, client, jobs, shard_clips, resume, skip_bad,
+                                      read_options or {}, on_clip, on_target)
+    finally:
+        if new and not (folder / INDEX_NAME).exists() and {p.name for p in folder.iterdir()} <= {".lock"}:
+            (folder / ".lock").unlink(missing_ok=True)
+            folder.rmdir()  # made for nothing
+
+
+@contextlib.contextmanager
+def _writer_lock(folder: Path):
+    """One writer at a time: an exclusive lock on ``folder/.lock`` (POSIX flock, released by
+    the system when the process dies), else InvalidParameterError."""
+    try:
+        import fcntl
+    except ImportError:  # no flock (Windows): one writer is the user's care
+        yield
+        return
+    path = folder / ".lock"
+    with open(path, "a") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InvalidParameterError(f"{folder}: another mocodec is adding to this collection; wait for it to "
+                                        "finish (one writer at a time)") from None
+        try:
+            yield
+        finally:  # the file stays: unlinking it would let a second writer lock a new one while a third holds the old
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def _encode_collection(files, folder, settings, client, jobs, shard_clips, resume, skip_bad, opts, on_clip, on_target):
     existing, targets, present = plan_collection(files, folder, settings, shard_clips, resume)
     out = {"collection": str(folder), "shards": [], "rows": [], "skipped": [], "present": present, "index_bytes": 0}
     if not targets:
         return out
-    folder.mkdir(exist_ok=True)
-    opts = read_options or {}
     if client is None:
         written, skipped = run_targets(targets, settings, opts, jobs=jobs, skip_bad=skip_bad, resume=resume,
                                        on_clip=on_clip, on_target=on_target)

@@ -2,6 +2,8 @@
 
 Run this only when the format changes, in the same commit as SPEC.md and FORMAT_VERSION: the
 tests decode the committed files on every run, so last month's files keep decoding.
+``python tests/vectors/make_vectors.py collections`` writes only the collection vectors (SPEC 9)
+and their manifest entries, leaving every other file as committed.
 Sources are CMU clips (free to redistribute): the bundled example and CMU 131_01 (cgspeed BVH).
 """
 
@@ -11,6 +13,7 @@ import json
 import shutil
 import sys
 import zlib
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -19,6 +22,7 @@ import zstandard
 
 from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.formats.bvh import read_bvh, write_bvh
+from mocodec.formats.collection import Shard, index_bytes, write_index
 from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 
@@ -33,10 +37,8 @@ def source(clip, frames, path) -> object:
     return read_bvh(path, units=clip.unit.name)
 
 
-def valid(name, clips_settings, dictionary=None):
-    encoded = [encode(c, s) for c, s in clips_settings]
-    out = VALID / f"{name}.mch5"
-    write_archive(out, encoded, dictionary=dictionary)
+def save_expected(out, name):
+    """The decoded frames of every clip of ``out`` (a file or a collection) as ``name.expected.npz``."""
     expected = {}
     with Archive(out) as a:
         for n in a.names:
@@ -44,12 +46,90 @@ def valid(name, clips_settings, dictionary=None):
             expected[f"{n}/rotations"] = d.rotations
             expected[f"{n}/translations"] = d.translations
     np.savez_compressed(VALID / f"{name}.expected.npz", **expected)
+
+
+def valid(name, clips_settings, dictionary=None):
+    encoded = [encode(c, s) for c, s in clips_settings]
+    out = VALID / f"{name}.mch5"
+    write_archive(out, encoded, dictionary=dictionary)
+    save_expected(out, name)
     return out
 
 
-def main():
+def collections(run, walk, manifest):
+    """SPEC 9: a valid collection of two shards, and collections broken one way each."""
+    folder = VALID / "collection"
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir()
+    shards = []
+    for file, clip, settings in (("shard-000000.mch5", run, EncoderSettings(chunk_frames=16)),
+                                 ("shard-000001.mch5", walk, EncoderSettings(max_error_mm=1.0))):
+        written = write_archive(folder / file, [encode(clip, settings)])
+        shards.append(Shard(file, written["file_bytes"], written["catalog_crc32"], tuple(written["names"]), (clip.frame_count,)))
+    write_index(folder, shards)
+    save_expected(folder, "collection")
+    one, two = shards
+
+    def broken(name, error, match, shards, change=None, index=None):
+        out = INVALID / name
+        shutil.rmtree(out, ignore_errors=True)
+        shutil.copytree(folder, out, symlinks=True)
+        if change:
+            change(out)
+        if index is None:
+            write_index(out, shards)
+        else:
+            (out / "index.mcc").write_bytes(index)
+        manifest[name] = {"error": error, "match": match}
+
+    data = index_bytes(shards)
+    bad_crc = bytearray(data)
+    bad_crc[data.index(b"run30") + 1] ^= 0x01  # "run30" becomes "rtn30": the CRC no longer matches
+    broken("collection_bad_index_crc", "CorruptDataError", "checksum mismatch", shards, index=bytes(bad_crc))
+    broken("collection_future_version", "UnsupportedVersionError", "collection format version 99", shards,
+           index=data.replace(b"mocodec-collection 1 ", b"mocodec-collection 99 ", 1))
+    broken("collection_not_an_index", "FormatError", "not a mocodec collection index", shards, index=b"{}\n")
+    broken("collection_shard_path", "FormatError", "is not a plain .mch5 file name",
+           [replace(one, file="../collection/shard-000000.mch5"), two])
+
+    def link_out(out):  # a shard that is a link to a file outside the folder
+        (out / "shard-000000.mch5").unlink()
+        (out / "shard-000000.mch5").symlink_to(Path("..") / ".." / "valid" / "collection" / "shard-000000.mch5")
+
+    broken("collection_shard_link_outside", "FormatError", "leads outside the collection folder", shards, link_out)
+    broken("collection_missing_shard", "CorruptDataError", "is missing", shards,
+           lambda out: (out / "shard-000001.mch5").unlink())
+
+    def cut(out):
+        p = out / "shard-000001.mch5"
+        p.write_bytes(p.read_bytes()[:-100])
+
+    broken("collection_truncated_shard", "CorruptDataError", "truncated or replaced", shards, cut)
+
+    def swap(out):  # the two files exchanged, and each entry's size made the file's: only the catalog CRC-32 tells
+        a, b = out / "shard-000000.mch5", out / "shard-000001.mch5"
+        da, db = a.read_bytes(), b.read_bytes()
+        a.write_bytes(db)
+        b.write_bytes(da)
+
+    broken("collection_swapped_shards", "CorruptDataError", "catalog checksum is not the index's",
+           [replace(one, bytes=two.bytes), replace(two, bytes=one.bytes)], swap)
+    broken("collection_wrong_clips", "CorruptDataError", "holds other clips than the index says",
+           [replace(one, clips=("run31",)), two])
+    broken("collection_clip_twice", "FormatError", "is in two shards",
+           [one, replace(two, clips=one.clips)])
+    broken("collection_clip_name_path", "FormatError", "clips must be a non-empty list of clip names",
+           [replace(one, clips=("../run30",)), two])
+
+
+def main(args=()):
     run = source(load_clip(EXAMPLE), 30, VALID / "run30.bvh")
     walk = source(read_bvh(DATA / "cmu_bvh/131_01.bvh"), 20, VALID / "walk20.bvh")
+    if "collections" in args:
+        manifest = json.loads((INVALID / "manifest.json").read_text())
+        collections(run, walk, manifest)
+        (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        return
     base = valid("run30_default", [(run, EncoderSettings(chunk_frames=16))])
     valid("run30_keys_only", [(run, EncoderSettings(max_error_mm=5.0, residuals=False, method="uniform"))])
     valid("walk20_1mm_chunks", [(walk, EncoderSettings(max_error_mm=1.0, chunk_frames=8, keyframes=7, method="uniform"))])
@@ -159,8 +239,9 @@ def main():
 
     bad("corrupted_dictionary.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_dictionary, with_dict))
     bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", copy_then(lambda f: f.__delitem__("skeletons"), shared))
+    collections(run, walk, manifest)
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))
