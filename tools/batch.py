@@ -89,8 +89,12 @@ def _settings_json(settings: EncoderSettings) -> dict:
 
 def made_here(config, meta, path: Path, settings: EncoderSettings) -> str | None:
     """None when a stored clip is what this command makes of ``path``; else why not."""
-    if not isinstance(config, dict) or config.get("settings") != _settings_json(settings):
-        return f"made with other settings ({json.dumps((config or {}).get('settings'))[:200]})"
+    want = _settings_json(settings)
+    if not isinstance(config, dict) or config.get("settings") != want:
+        there = config.get("settings") if isinstance(config, dict) and isinstance(config.get("settings"), dict) else {}
+        diff = [f"{k} {json.dumps(there.get(k))} there, {json.dumps(want.get(k))} here"
+                for k in sorted(set(want) | set(there)) if there.get(k) != want.get(k)]
+        return f"made with other settings ({'; '.join(diff)[:300]})"
     if config.get("writer") != WRITER:
         return f"made by {config.get('writer')}, not {WRITER}"
     if meta.get("source") != _source(path):
