@@ -212,14 +212,14 @@ def resume_target(target: Target, settings: EncoderSettings):
 
 
 def run_targets(targets: list[Target], settings: EncoderSettings, read_opts: dict, *, jobs: int | None = None,
-                skip_bad: bool = False, resume: bool = False, on_clip=None, on_target=None) -> tuple[list, list]:
+                skip_bad: bool = False, resume: bool = False, on_start=None, on_clip=None, on_target=None) -> tuple[list, list]:
     """Encode every target's inputs on ``jobs`` processes and write each target when its last
     clip is done. Returns ``(written targets in target order, skipped [{"file", "error"}])``;
     raises `Stopped` when interrupted or when an input fails (without ``skip_bad``), after
     keeping every finished clip in partial outputs.
 
-    ``on_clip(row, done, total)`` is called as each clip finishes (in completion order),
-    ``on_target(written)`` as each target is written."""
+    ``on_start(total)`` is called once, before the first clip; ``on_clip(row, done, total)`` as
+    each clip finishes (in completion order); ``on_target(written)`` as each target is written."""
     if not resume:
         check_leftovers(targets)
     done: list[dict[int, EncodedClip]] = [{} for _ in targets]
@@ -229,6 +229,8 @@ def run_targets(targets: list[Target], settings: EncoderSettings, read_opts: dic
     skipped: list[dict] = []
     total = sum(len(t.inputs) for t in targets)
     count = 0
+    if on_start:
+        on_start(total)
 
     def write(k: int) -> None:
         t = targets[k]

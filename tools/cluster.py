@@ -71,7 +71,7 @@ def plan_collection(inputs: list[Path], folder: Path, settings: EncoderSettings,
         keep = list(zip(inputs, names))
     if clashes:
         raise InvalidParameterError(
-            f"{folder}: already holds a clip of the name of {len(clashes)} input(s): {'; '.join(clashes[:3])}"
+            f"{folder}: {len(clashes)} input(s) would take clip names it already holds: {'; '.join(clashes[:3])}"
             f"{' ...' if len(clashes) > 3 else ''}. Clip names are unique in a collection: rename the file"
             + ("" if resume else ", or pass --resume to leave out inputs already in it (same file, same settings)"))
     groups = [keep[a : a + shard_clips] for a in range(0, len(keep), shard_clips)]
@@ -82,7 +82,7 @@ def plan_collection(inputs: list[Path], folder: Path, settings: EncoderSettings,
 
 def encode_collection(inputs, collection, settings: EncoderSettings | None = None, *, client=None, jobs: int | None = None,
                       shard_clips: int = SHARD_CLIPS, resume: bool = False, skip_bad: bool = False,
-                      read_options: dict | None = None, on_clip=None, on_target=None) -> dict:
+                      read_options: dict | None = None, on_start=None, on_clip=None, on_target=None) -> dict:
     """Add the clips of ``inputs`` (files or folders) to the collection folder ``collection``
     (made when new) as new shards, then replace its index once, atomically.
 
@@ -103,7 +103,7 @@ def encode_collection(inputs, collection, settings: EncoderSettings | None = Non
     try:
         with _writer_lock(folder):
             return _encode_collection(files, folder, settings, client, jobs, shard_clips, resume, skip_bad,
-                                      read_options or {}, on_clip, on_target)
+                                      read_options or {}, on_start, on_clip, on_target)
     finally:
         if new and not (folder / INDEX_NAME).exists() and {p.name for p in folder.iterdir()} <= {".lock"}:
             (folder / ".lock").unlink(missing_ok=True)
@@ -132,17 +132,18 @@ def _writer_lock(folder: Path):
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
-def _encode_collection(files, folder, settings, client, jobs, shard_clips, resume, skip_bad, opts, on_clip, on_target):
+def _encode_collection(files, folder, settings, client, jobs, shard_clips, resume, skip_bad, opts, on_start, on_clip,
+                       on_target):
     existing, targets, present = plan_collection(files, folder, settings, shard_clips, resume)
     out = {"collection": str(folder), "shards": [], "rows": [], "skipped": [], "present": present, "index_bytes": 0}
     if not targets:
         return out
     if client is None:
         written, skipped = run_targets(targets, settings, opts, jobs=jobs, skip_bad=skip_bad, resume=resume,
-                                       on_clip=on_clip, on_target=on_target)
+                                       on_start=on_start, on_clip=on_clip, on_target=on_target)
     else:
         written, skipped = run_on_cluster(client, targets, settings, opts, skip_bad=skip_bad, resume=resume,
-                                          on_clip=on_clip, on_target=on_target)
+                                          on_start=on_start, on_clip=on_clip, on_target=on_target)
     if not written:
         raise InvalidParameterError(f"no input could be encoded ({len(skipped)} skipped; the first: {skipped[0]['error']})")
     for w in written:  # every shard there, as the index will say (a worker may write where this process cannot see)
@@ -180,7 +181,7 @@ def connect(address: str):
 
 
 def run_on_cluster(client, targets: list[Target], settings: EncoderSettings, read_opts: dict, *, skip_bad: bool = False,
-                   resume: bool = False, on_clip=None, on_target=None) -> tuple[list, list]:
+                   resume: bool = False, on_start=None, on_clip=None, on_target=None) -> tuple[list, list]:
     """`batch.run_targets` with one Dask task per target: ``(written targets in order, skipped)``.
     Raises `Stopped` (with the shards already written) when interrupted or when a task fails;
     a shard is written whole or not at all, so no partial outputs are kept."""
@@ -191,6 +192,8 @@ def run_on_cluster(client, targets: list[Target], settings: EncoderSettings, rea
     skipped: list[dict] = []
     total = sum(len(t.inputs) for t in targets)
     count = 0
+    if on_start:
+        on_start(total)
     pending = []
     for k, t in enumerate(targets):
         kind, got = resume_target(t, settings) if resume else ("none", None)

@@ -141,12 +141,12 @@ def cmd_encode(args) -> int:
         refuse_overwrite_input(out, inputs)
     settings = settings_from_args(args)
     read_opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
-    bars = []  # made at the first clip, which brings the count (less inputs already in a collection)
+    bars = []  # made once the count is known (less the inputs already in a collection)
+
+    def on_start(total):
+        bars.append(ProgressBar(total, "encode", sys.stderr.isatty() and total > 1, lines=args.json))
 
     def on_clip(row, done, total):
-        if not bars:
-            bars.append(ProgressBar(total, "encode", sys.stderr.isatty() and total > 1, lines=args.json))
-            bars[0].done = done - 1
         bars[0].update(row.get("clip", ""))
         if not args.json:
             bars[0].write(_clip_line(row, done, total, settings.max_error_mm))
@@ -156,7 +156,7 @@ def cmd_encode(args) -> int:
         if into is None:
             targets = [Target(out, inputs, plan_names([p.stem for p in inputs]))]
             written, skipped = run_targets(targets, settings, read_opts, jobs=args.jobs, skip_bad=args.skip_bad,
-                                           resume=args.resume, on_clip=on_clip)
+                                           resume=args.resume, on_start=on_start, on_clip=on_clip)
             if not written:
                 raise InvalidParameterError(f"no input could be encoded ({len(skipped)} skipped; the first: {skipped[0]['error']})")
             result = {"output": str(out), "file_bytes": written[0]["summary"]["file_bytes"], "clips": written[0]["rows"],
@@ -166,7 +166,7 @@ def cmd_encode(args) -> int:
             try:
                 res = encode_collection(given, into, settings, client=client, jobs=args.jobs, resume=args.resume,
                                         shard_clips=args.shard_clips or SHARD_CLIPS, skip_bad=args.skip_bad,
-                                        read_options=read_opts, on_clip=on_clip)
+                                        read_options=read_opts, on_start=on_start, on_clip=on_clip)
             finally:
                 if client is not None:
                     client.close()
@@ -197,7 +197,9 @@ def cmd_encode(args) -> int:
         print(f"skipped {s['error']}", file=sys.stderr)
     if into is None:
         w = written[0]
-        shared, what = _bytes_line(w["summary"])
+        if w["reused"]:
+            print(f"{out}: already holds every clip of this command, as it writes them; nothing to do")
+            return 0
         print(f"wrote {out}: {len(w['rows'])} clip{'s' if len(w['rows']) != 1 else ''}, {w['summary']['file_bytes']:,} bytes"
               f"{f' ({len(skipped)} file(s) skipped)' if skipped else ''}")
         table = _table(w["rows"])
