@@ -15,6 +15,7 @@ else runs: compare figures of the same run, and rerun on a quiet machine for doc
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
@@ -174,12 +175,9 @@ def main():
                   f"{cpu:6.1f} CPU s in all its processes")
         same = (tmp / "jobs1.mch5").read_bytes() == (tmp / "jobs2.mch5").read_bytes()
         print(f"  wall speed-up {out['jobs1']['wall_s'] / out['jobs2']['wall_s']:.2f} x with 2 jobs; files identical: {same}")
-        if not args.no_cluster:
-            try:
-                import dask.distributed  # noqa: F401
-            except ImportError:
-                print("LocalCluster: skipped (pip install 'mocodec[cluster]')")
-                args.no_cluster = True
+        if not args.no_cluster and importlib.util.find_spec("distributed") is None:
+            print("LocalCluster: skipped (pip install 'mocodec[cluster]')")
+            args.no_cluster = True
         if not args.no_cluster:
             for workers in (1, 2):
                 c = cluster(inputs, tmp, workers, args.shard_clips, args.repeat)

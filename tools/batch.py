@@ -75,6 +75,7 @@ class Stopped(Exception):
     reason: BaseException | None
     written: list = field(default_factory=list)
     partials: list = field(default_factory=list)  # (path, clips kept)
+    lost: list = field(default_factory=list)  # (path, clips, the error that kept them from being written)
     finished: int = 0
     total: int = 0
 
@@ -289,9 +290,13 @@ def run_targets(targets: list[Target], settings: EncoderSettings, read_opts: dic
         for k, t in enumerate(targets):
             if k not in written and done[k]:
                 order = sorted(done[k])
-                write_archive(t.partial, [done[k][i] for i in order], names=[t.names[i] for i in order],
-                              dictionary=False, share_skeletons=False)
-                stop.partials.append((t.partial, len(order)))
+                try:
+                    write_archive(t.partial, [done[k][i] for i in order], names=[t.names[i] for i in order],
+                                  dictionary=False, share_skeletons=False)
+                except (OSError, MocodecError) as lost:  # the disk is full, the folder read-only...
+                    stop.lost.append((t.partial, len(order), lost))
+                else:
+                    stop.partials.append((t.partial, len(order)))
         raise stop from e
     return [written[k] for k in sorted(written)], skipped
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import sys
@@ -107,11 +108,12 @@ def _kept(stop: Stopped, into: Path | None, out: Path | None) -> str:
                        f"({', '.join(Path(w['path']).name for w in stop.written[:3])}{', ...' if len(stop.written) > 3 else ''}; "
                        "not yet in its index, so the collection is as it was)")
     left = stop.total - stop.finished
+    lost = "".join(f"; {n} finished clip{'s' if n != 1 else ''} could not be kept in {p} ({e})" for p, n, e in stop.lost)
     if not kept:
-        return f"{stop.finished} of {stop.total} clips finished; nothing kept"
+        return f"{stop.finished} of {stop.total} clips finished; nothing kept{lost}"
     goal = f"write {out}" if out is not None else f"add the clips to {into}"
-    return (f"{stop.finished} of {stop.total} clips finished, kept in {' and '.join(kept)}. Run the same command with "
-            f"--resume to encode the other {left} and {goal}")
+    return (f"{stop.finished} of {stop.total} clips finished, kept in {' and '.join(kept)}{lost}. Run the same command "
+            f"with --resume to encode the other {left} and {goal}")
 
 
 def cmd_encode(args) -> int:
@@ -139,6 +141,7 @@ def cmd_encode(args) -> int:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, given)))
     if out is not None:
         refuse_overwrite_input(out, inputs)
+    _writable(out.parent if out is not None else (into if into.exists() else into.parent))
     settings = settings_from_args(args)
     read_opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
     bars = []  # made once the count is known (less the inputs already in a collection)
@@ -233,6 +236,14 @@ def _sums(w: dict, table: list, name: str = "file") -> list[str]:
     return [f"  {clips:{label}}{sum(summary['clip_bytes']):>12,}  (after shared skeletons and the dictionary)",
             f"  {'+ shared':{label}}{shared:>12,}  ({what})",
             f"  {'= ' + name:{label}}{summary['file_bytes']:>12,}"]
+
+
+def _writable(folder: Path) -> None:
+    """A clear error before any work when the output's folder cannot take files (a missing one
+    is reported where the output is made)."""
+    folder = folder if str(folder) else Path(".")
+    if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):
+        raise InvalidParameterError(f"{folder}: cannot write in this folder (permission denied); choose another output")
 
 
 def _shared(summary: dict) -> dict:
