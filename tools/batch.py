@@ -99,7 +99,11 @@ def made_here(config, meta, path: Path, settings: EncoderSettings) -> str | None
     if config.get("writer") != WRITER:
         return f"made by {config.get('writer')}, not {WRITER}"
     if meta.get("source") != _source(path):
-        return f"made from another file ({meta.get('source')}), not {path.name} of {path.stat().st_size:,} bytes"
+        return f"made from another file ({str(meta.get('source'))[:100]}), not {path.name} of {path.stat().st_size:,} bytes"
+    kinds = {"keyframe_count": int, "frame_count": int, "residuals": bool, "max_error_mm": (int, float),
+             "worst_joint": str, "worst_frame": int}
+    if not all(isinstance(meta.get(k), t) for k, t in kinds.items()):
+        return "made without the encoder's measurements (keyframe_count, max_error_mm, ...)"
     return None
 
 
@@ -160,14 +164,15 @@ def _reuse(target: Target, settings: EncoderSettings) -> dict | None:
                 break
             info = arc.info(n)
             why = made_here(info["config"], info, target.inputs[i], settings)
-            rows.append(clip_row(n, target.inputs[i], None, None, info))
+            if not why:
+                rows.append(clip_row(n, target.inputs[i], None, None, info))
         if why:
             raise InvalidParameterError(f"{target.path}: exists and is not what this command writes ({why}): "
                                         "move it away, or run without --resume to replace it")
         shared = arc.shared_bytes()
         summary = {"names": list(arc.names), "clip_bytes": [arc.info(n)["bytes"] for n in arc.names],
-                   "skeletons": shared["skeletons"], "dictionary": shared["dictionary"], "catalog": arc.catalog_bytes, "catalog_crc32": arc.catalog_crc32,
-                   "file_bytes": target.path.stat().st_size}
+                   "skeletons": shared["skeletons"], "dictionary": shared["dictionary"], "catalog": arc.catalog_bytes,
+                   "catalog_crc32": arc.catalog_crc32, "file_bytes": target.path.stat().st_size}
     return _written(target, summary, rows, reused=True)
 
 
