@@ -232,7 +232,8 @@ def _sums(w: dict, table: list, name: str = "file") -> list[str]:
     shared, what = _bytes_line(summary)
     edge = table[0].index(" bytes") + len(" bytes")  # the bytes column's right edge
     label = edge - 2 - 12
-    clips = f"{(name + ': ') if name != 'file' else ''}{len(w['rows'])} clips' frames"
+    n = len(w["rows"])
+    clips = f"{(name + ': ') if name != 'file' else ''}{n} clip{'s' if n != 1 else ''}' frames".replace("clip' ", "clip's ")
     return [f"  {clips:{label}}{sum(summary['clip_bytes']):>12,}  (after shared skeletons and the dictionary)",
             f"  {'+ shared':{label}}{shared:>12,}  ({what})",
             f"  {'= ' + name:{label}}{summary['file_bytes']:>12,}"]
