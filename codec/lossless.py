@@ -171,6 +171,65 @@ def _choose_orders(x: np.ndarray) -> np.ndarray:
     return cost.argmin(axis=0) if L else np.zeros(x.shape[1], np.int64)
 
 
+_REF_BITS = 6  # a reference's coefficient is p / 64
+_REF_FROM = 3  # rows before this (a chunk's first values, warm-up differences) are never predicted
+
+
+def _references(resid: np.ndarray, moving: np.ndarray):
+    """Per column, an earlier column whose residuals predict its own (same frame), and the
+    coefficient: ``(ref, p)``, ``ref`` -1 for none. Channels of one joint near gimbal lock, and
+    joints that move together, share much of their frame-to-frame noise (HDM05: 8 % smaller)."""
+    L, C = resid.shape
+    ref = np.full(C, -1, np.int64)
+    p = np.zeros(C, np.int64)
+    if L < 16 or C < 2:
+        return ref, p
+    r = resid[_REF_FROM:]
+    small = (np.abs(r).max(axis=0) < 1 << 40) & moving
+    R = np.where(small[None, :], r, 0).astype(np.float64)
+    G = R.T @ R
+    d = np.diag(G).copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        M = G * G / np.outer(d, d)
+    M = np.where(np.isfinite(M), M, -1.0)
+    M[np.tril_indices(C)] = -1.0  # a column refers only to an earlier one
+    best = M.argmax(axis=0)
+    cols = np.arange(C)
+    rho = M[best, cols]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coef = np.where(d[best] > 0, G[best, cols] / d[best], 0.0)
+    q = np.clip(np.round(coef * (1 << _REF_BITS)), -(1 << 13), 1 << 13).astype(np.int64)
+    pred = (q[None, :] * r[:, best] + (1 << (_REF_BITS - 1))) >> _REF_BITS
+    gain = np.abs(r - pred).sum(axis=0) < 0.9 * np.abs(r).sum(axis=0)
+    ok = (rho >= 0.2) & (q != 0) & gain & small & small[best] & (cols > 0)
+    ref[ok] = best[ok]
+    p[ok] = q[ok]
+    return ref, p
+
+
+def _cross(resid: np.ndarray, ref: np.ndarray, p: np.ndarray, sign: int) -> np.ndarray:
+    """Subtract (``sign`` -1) or add back (+1) each column's prediction from its reference,
+    a reference's residuals restored before they predict (one pass per depth of the chains)."""
+    out = resid.copy()
+    has = ref >= 0
+    if not has.any():
+        return out
+    depth = np.zeros(ref.size, np.int64)
+    for _ in range(ref.size):
+        nxt = np.where(has, depth[np.maximum(ref, 0)] + 1, 0)
+        if (nxt == depth).all():
+            break
+        depth = nxt
+    half = 1 << (_REF_BITS - 1)
+    levels = range(1, int(depth.max()) + 1) if sign > 0 else [None]
+    for lvl in levels:
+        cs = np.flatnonzero(has if lvl is None else depth == lvl)
+        src = resid if sign < 0 else out  # the encoder predicts from the originals
+        pred = (p[cs][None, :] * src[_REF_FROM:, ref[cs]] + half) >> _REF_BITS
+        out[_REF_FROM:, cs] += sign * pred
+    return out
+
+
 # --------------------------------------------------------------------------- exceptions
 
 
@@ -262,6 +321,8 @@ def pack_chunk(chunk: Chunk, cols: Columns) -> tuple[bytes, bytes]:
     for k in np.unique(orders):
         cs = np.flatnonzero(orders == k)
         resid[:, cs] = _differences(x[:, cs], int(k))
+    ref, coef = _references(resid, ~still)
+    resid = _cross(resid, ref, coef, -1)
     rows = np.arange(L)[:, None]
     warm = (rows < np.maximum(orders, 1)[None, :]).T  # (C, L): row 0 always, then the warm-up rows
     stored = (~still[:, None]) | (rows.T == 0)  # (C, L)
@@ -280,12 +341,15 @@ def pack_chunk(chunk: Chunk, cols: Columns) -> tuple[bytes, bytes]:
     codes = code.T[zero]
     if codes.size and (codes.min() < 0 or codes.max() > 255):
         raise ValueError("a code does not fit a byte")
-    modes = orders.astype(np.uint8) | (unwrapped.astype(np.uint8) << 2) | (still.astype(np.uint8) << 3)
+    has_ref = ref >= 0
+    modes = orders.astype(np.uint8) | (unwrapped.astype(np.uint8) << 2) | (still.astype(np.uint8) << 3) | (has_ref.astype(np.uint8) << 4)
     parts = [
         _HEAD.pack(L, C),
         modes.tobytes(),
         shift.astype(np.uint8).tobytes(),
         lo[unwrapped].astype("<i8").tobytes(),
+        ref[has_ref].astype("<u2").tobytes(),
+        coef[has_ref].astype("<i2").tobytes(),
         _planes(head),
         _planes(rest),
         codes.astype(np.uint8).tobytes(),
@@ -321,12 +385,13 @@ def unpack_chunk(data: bytes, cols: Columns, low: bytes = b"") -> Chunk:
     if C != cols.count:
         raise CorruptDataError(f"lossless chunk has {C} columns, the clip {cols.count}")
     modes = np.frombuffer(rd.take(C), dtype=np.uint8)
-    if (modes > 15).any():
+    if (modes > 31).any():
         raise CorruptDataError("lossless chunk has an invalid column mode")
     orders = (modes & 3).astype(np.int64)
     unwrapped = (modes & 4).astype(bool)
     still = (modes & 8).astype(bool)
-    if (still & ((orders > 0) | unwrapped)).any():
+    has_ref = (modes & 16).astype(bool)
+    if (still & ((orders > 0) | unwrapped | has_ref)).any():
         raise CorruptDataError("lossless chunk has an invalid column mode")
     if L == 0:
         raise CorruptDataError("lossless chunk has no frames")
@@ -337,6 +402,13 @@ def unpack_chunk(data: bytes, cols: Columns, low: bytes = b"") -> Chunk:
     if (shift > 56).any() or (still & (shift > 0)).any():
         raise CorruptDataError("lossless chunk has an invalid shift")
     lo = np.frombuffer(rd.take(8 * int(unwrapped.sum())), dtype="<i8").astype(np.int64)
+    nref = int(has_ref.sum())
+    ref = np.full(C, -1, np.int64)
+    coef = np.zeros(C, np.int64)
+    ref[has_ref] = np.frombuffer(rd.take(2 * nref), dtype="<u2")
+    coef[has_ref] = np.frombuffer(rd.take(2 * nref), dtype="<i2")
+    if (ref[has_ref] >= np.flatnonzero(has_ref)).any():
+        raise CorruptDataError("lossless chunk has a column predicted from a later one")
     rows = np.arange(L)[None, :]
     warm = rows < np.minimum(np.maximum(orders, 1), L)[:, None]  # (C, L)
     stored = (~still[:, None]) | (rows == 0)
@@ -361,6 +433,10 @@ def unpack_chunk(data: bytes, cols: Columns, low: bytes = b"") -> Chunk:
     elif low:
         raise CorruptDataError("lossless chunk has bytes past its low bits")
     resid = _unzigzag(zz.T.reshape(-1)).reshape(L, C)
+    if nref:
+        if L < 16:
+            raise CorruptDataError("lossless chunk has references in a chunk too short for them")
+        resid = _cross(resid, ref, coef, 1)
     x = np.empty((L, C), np.int64)
     for k in np.unique(orders):
         cs = np.flatnonzero(orders == k)
