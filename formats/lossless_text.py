@@ -653,11 +653,16 @@ def _token_mismatch(model: "TextModel", b: np.ndarray, starts: np.ndarray, ends:
     return bad
 
 
-def split(data: bytes, kind: str) -> TextModel:
-    """The model of ``data`` read as ``kind`` (one of `KINDS`); `join` gives ``data`` back."""
+def split(data: bytes, kind: str, verify: bool = True) -> TextModel:
+    """The model of ``data`` read as ``kind`` (one of `KINDS`); `join` gives ``data`` back.
+
+    ``verify``: render the model and compare (a number the style rules admit but the renderer
+    writes otherwise becomes an exception; anything else wrong keeps the whole file as head).
+    Callers that check the decoded bytes themselves pass False and split again on a mismatch.
+    """
     if kind not in KINDS:
         raise ValueError(f"unknown text kind {kind!r}")
-    model = _split(data, kind) if kind != "text" else None
+    model = _split(data, kind, verify) if kind != "text" else None
     return model if model is not None else TextModel(kind, head=bytes(data))
 
 
@@ -672,7 +677,7 @@ def _body_start(data: bytes, kind: str) -> int | None:
     return None if m is None else m.start()
 
 
-def _split(data: bytes, kind: str) -> TextModel | None:
+def _split(data: bytes, kind: str, verify: bool = True) -> TextModel | None:
     s0 = _body_start(data, kind)
     if s0 is None or s0 >= len(data):
         return None
@@ -736,7 +741,7 @@ def _split(data: bytes, kind: str) -> TextModel | None:
         gap_idx=gap_bad.astype(np.int64),
         gap_raw=gap_raw,
     )
-    if join(model) == data:
+    if not verify or join(model) == data:
         return model
     # a number the style rules let through but the renderer writes otherwise: an exception
     wrong = _token_mismatch(model, b, starts, ends) & fit
@@ -784,3 +789,29 @@ def _gap_exceptions(b: np.ndarray, gstart: np.ndarray, gend: np.ndarray, templat
         bad = np.add.reduceat(diff.astype(np.int32), at) > 0
         same[idx[bad]] = False
     return np.flatnonzero(~same)
+
+
+# --------------------------------------------------------------------------- chunks
+
+
+def chunk_of(model: TextModel, first: int, stop: int):
+    """Frames ``first`` to ``stop - 1`` of the model as a `codec.lossless.Chunk`."""
+    from ..codec.lossless import Chunk
+
+    C = model.width
+    a, b = np.searchsorted(model.tok_idx, [first * C, stop * C])
+    g0, g1 = np.searchsorted(model.gap_idx, [first * (C + 1), stop * (C + 1)])
+    return Chunk(
+        model.main[first:stop],
+        model.code[first:stop],
+        model.fine[first:stop],
+        model.tok_idx[a:b] - first * C,
+        model.tok_raw[a:b],
+        model.gap_idx[g0:g1] - first * (C + 1),
+        model.gap_raw[g0:g1],
+    )
+
+
+def render_chunk(chunk, model: TextModel) -> bytes:
+    """The text of a decoded chunk, with the clip's columns and template gaps from ``model``."""
+    return render_frames(chunk.main, chunk.code, chunk.fine, model.columns, model.gaps, chunk.tok_idx, chunk.tok_raw, chunk.gap_idx, chunk.gap_raw)

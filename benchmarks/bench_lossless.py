@@ -1,0 +1,118 @@
+"""Lossless mode (issue 14): bytes against xz -9e and zstd -19 --long, and speed.
+
+    python benchmarks/bench_lossless.py [--sets hdm05,bandai,...] [--quick]
+
+For each dev set (ASF files included beside their AMCs), prints the source bytes, mocodec's
+lossless bytes, and in the same run the same files through xz -9e (Python's lzma, preset 9 |
+EXTREME, as ``xz -9e`` writes) and zstd -19 --long (window 2^27, long-distance matching), each
+file compressed on its own and the whole set as one tar; then the ratios to xz and the encode and
+restore speed in MB of source text per CPU second. Every file is checked to restore byte for
+byte (same sha256). ``--quick`` skips the whole-set tar baselines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import lzma
+import tarfile
+import time
+
+import zstandard
+
+from _common import DATA
+from mocodec.formats import lossless as lf
+from mocodec.formats.lossless_text import kind_of
+
+SETS = {
+    "hdm05": "hdm05",
+    "bandai": "bandai_namco",
+    "cmu_asfamc": "cmu_asfamc",
+    "cmu_bvh": "cmu_bvh",
+    "xia": "xia_style",
+}
+
+
+def files_of(folder: str) -> list:
+    root = DATA / folder
+    return sorted(p for p in root.rglob("*") if p.suffix.lower() in (".bvh", ".amc", ".asf"))
+
+
+def xz(data: bytes) -> int:
+    return len(lzma.compress(data, preset=9 | lzma.PRESET_EXTREME))
+
+
+_ZSTD_LONG = zstandard.ZstdCompressionParameters.from_level(19, window_log=27, enable_ldm=True)
+
+
+def zstd_long(data: bytes) -> int:
+    return len(zstandard.ZstdCompressor(compression_params=_ZSTD_LONG).compress(data))
+
+
+def tar_of(paths: list) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w", format=tarfile.GNU_FORMAT) as tar:
+        for p in paths:
+            tar.add(p, arcname=str(p.relative_to(DATA)))
+    return buf.getvalue()
+
+
+def measure(name: str, folder: str, quick: bool) -> dict:
+    paths = files_of(folder)
+    datas = [p.read_bytes() for p in paths]
+    raw = sum(map(len, datas))
+    t = time.process_time()
+    stored = [lf.store(d, kind_of(p.name)) for p, d in zip(paths, datas)]
+    encode = time.process_time() - t
+    t = time.process_time()
+    back = [lf.restore(s) for s in stored]
+    restore = time.process_time() - t
+    bad = [p.name for p, d, b in zip(paths, datas, back) if hashlib.sha256(d).digest() != hashlib.sha256(b).digest()]
+    ours = sum(s.nbytes() for s in stored)
+    row = {
+        "set": name,
+        "files": len(paths),
+        "raw": raw,
+        "ours": ours,
+        "xz_each": sum(map(xz, datas)),
+        "zstd_each": sum(map(zstd_long, datas)),
+        "encode_mbs": raw / encode / 1e6,
+        "restore_mbs": raw / restore / 1e6,
+        "bad": bad,
+    }
+    if not quick:
+        tar = tar_of(paths)
+        row["xz_tar"] = xz(tar)
+        row["zstd_tar"] = zstd_long(tar)
+    return row
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sets", default=",".join(SETS), help=f"comma-separated sets (default: all: {','.join(SETS)})")
+    ap.add_argument("--quick", action="store_true", help="skip the whole-set tar baselines")
+    args = ap.parse_args()
+    rows = [measure(n, SETS[n], args.quick) for n in args.sets.split(",")]
+    head = f"{'set':11s} {'files':>5s} {'source':>10s} {'mocodec':>9s} {'xz -9e':>9s} {'zstd-19L':>9s} {'/xz':>6s} {'/zstd':>6s}"
+    if not args.quick:
+        head += f" {'xz tar':>9s} {'zstd tar':>9s} {'/xz tar':>7s}"
+    head += f" {'enc MB/s':>8s} {'res MB/s':>8s}"
+    print(head)
+    for r in rows:
+        line = (
+            f"{r['set']:11s} {r['files']:5d} {r['raw']:10d} {r['ours']:9d} {r['xz_each']:9d} {r['zstd_each']:9d} "
+            f"{r['ours'] / r['xz_each']:6.3f} {r['ours'] / r['zstd_each']:6.3f}"
+        )
+        if not args.quick:
+            line += f" {r['xz_tar']:9d} {r['zstd_tar']:9d} {r['ours'] / r['xz_tar']:7.3f}"
+        line += f" {r['encode_mbs']:8.1f} {r['restore_mbs']:8.1f}"
+        print(line)
+        if r["bad"]:
+            print(f"  NOT RESTORED BYTE FOR BYTE: {', '.join(r['bad'])}")
+    raw = sum(r["raw"] for r in rows)
+    print(f"all sets: {sum(r['ours'] for r in rows) / sum(r['xz_each'] for r in rows):.3f} x xz -9e (each file)")
+
+
+if __name__ == "__main__":
+    main()
