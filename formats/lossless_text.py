@@ -454,6 +454,183 @@ def render_frames(main, code, fine, cols: Columns, gaps: list, tok_idx, tok_raw,
     L, C = main.shape
     if L == 0:
         return b""
+    out = _render_cells(main, code, fine, cols, gaps, tok_idx, tok_raw, gap_idx, gap_raw)
+    if out is None:
+        out = _render_scatter(main, code, fine, cols, gaps, tok_idx, tok_raw, gap_idx, gap_raw)
+    return out
+
+
+def _number_parts(main, code, fine, cols: Columns):
+    """Per number ``(L, C)``: sign, integer part, the ``digits`` decimals after the point (not yet
+    stripped), the fewest decimals kept, and the exponent; None past binary64's exact range."""
+    L, C = main.shape
+    neg = np.empty((L, C), bool)
+    ip = np.empty((L, C), np.float64)
+    fr = np.empty((L, C), np.float64)
+    digits = np.empty((L, C), np.int64)
+    least = np.empty((L, C), np.int64)
+    expo = np.zeros((L, C), bool)
+    e10 = np.zeros((L, C), np.int64)
+    for cs, sub in _style_groups(cols):
+        d = sub.digits[None, :]
+        if int(sub.style[0]) != GENERAL:
+            a = np.abs(main[:, cs])
+            n = np.broadcast_to(d, a.shape)
+            keep = np.broadcast_to(np.where(sub.style == STRIP, sub.least, sub.digits)[None, :], a.shape)
+            neg[:, cs] = (main[:, cs] < 0) | ((main[:, cs] == 0) & (code[:, cs] & 1).astype(bool))
+        else:
+            g, a, dec = general_from_parts(main[:, cs], code[:, cs], fine[:, cs], d, sub.scale[None, :])
+            e = d - 1 - dec
+            ex = (a != 0) & ((e < -4) | (e >= d))
+            n = np.where(ex, d - 1, np.where(a == 0, 0, np.maximum(dec, 0)))
+            keep = np.zeros(a.shape, np.int64)
+            neg[:, cs] = g
+            expo[:, cs] = ex
+            e10[:, cs] = np.where(ex, e, 0)
+        if a.size and int(a.max()) >= _F53:
+            return None
+        af = a.astype(np.float64)
+        p = _P10F[np.clip(n, 0, MAX_DIGITS)]
+        whole = np.floor(af / p)
+        ip[:, cs] = whole
+        fr[:, cs] = af - whole * p
+        digits[:, cs] = n
+        least[:, cs] = keep
+    return neg, ip, fr, digits, least, expo, e10
+
+
+def _render_cells(main, code, fine, cols: Columns, gaps: list, tok_idx, tok_raw, gap_idx, gap_raw) -> bytes | None:
+    """`render_frames` through a ``(L * C, W)`` grid of byte cells, one row per number and the
+    gap after it, NUL where a row is shorter; the NULs then go. Every step is a whole-array
+    operation with a constant digit place per cell column. None when the fast path does not
+    apply (a NUL in a template gap, more than 15 decimals, digits beyond 2^53)."""
+    L, C = main.shape
+    if any(b"\0" in g for g in gaps):
+        return None
+    parts = _number_parts(main, code, fine, cols)
+    if parts is None:
+        return None
+    neg, ip, fr, digits, least, expo, e10 = (x.reshape(-1) for x in parts)
+    N = L * C
+    wf = int(digits.max()) if N else 0
+    if wf > 15:
+        return None
+    lead = np.broadcast_to(cols.lead[None, :], (L, C)).reshape(-1)
+    # decimals: left-aligned in wf cells, trailing zeros dropped down to `least`
+    scaled = fr * _P10F[wf - digits] if wf else fr
+    fd = np.empty((wf, N), np.uint8)  # built column by column (contiguous), transposed at the end
+    last = np.zeros(N, np.int64)
+    for j in range(wf):
+        q = np.floor(scaled / _P10F[wf - 1 - j])
+        fd[j] = q - 10.0 * np.floor(q / 10.0)
+        last[fd[j] != 0] = j + 1
+    nf = np.minimum(np.maximum(last, least), digits)
+    intd = np.where(ip > 0, digit_count(ip.astype(np.int64)), np.where(nf > 0, lead, 1))
+    intd = np.where(expo, 1, intd)
+    wi = int((intd + neg).max())
+    has_e = bool(expo.any())
+    if has_e:
+        ew = np.maximum(np.broadcast_to(cols.expw[None, :], (L, C)).reshape(-1), digit_count(np.abs(e10)))
+        we = 2 + int(ew.max())
+    else:
+        we = 0
+    gap_rows, wg, prefix = _gap_cells(gaps, L, C)
+    W = wi + 1 + wf + we + wg
+    grid = np.zeros((W, N), np.uint8)
+    # integer part, right-aligned before the point, and the sign
+    q = ip
+    sign = np.where(neg, 45, 0).astype(np.uint8)
+    for k in range(wi):
+        nxt = np.floor(q / 10.0)
+        digit = (q - 10.0 * nxt).astype(np.uint8) + 48
+        grid[wi - 1 - k] = np.where(k < intd, digit, np.where(k == intd, sign, 0))
+        q = nxt
+    grid[wi] = np.where(nf > 0, 46, 0)
+    if wf:
+        grid[wi + 1 : wi + 1 + wf] = np.where(np.arange(wf)[:, None] < nf[None, :], fd + 48, 0)
+    if has_e:
+        at = wi + 1 + wf
+        upper = np.broadcast_to(cols.upper[None, :], (L, C)).reshape(-1).astype(bool)
+        grid[at] = np.where(expo, np.where(upper, 69, 101), 0)
+        grid[at + 1] = np.where(expo, np.where(e10 < 0, 45, 43), 0)
+        ea = np.abs(e10)
+        for j in range(we - 2):
+            place = ew - 1 - j
+            digit = (ea // POW10[np.clip(place, 0, MAX_DIGITS)]) % 10 + 48
+            grid[at + 2 + j] = np.where(expo & (place >= 0), digit, 0)
+    cells = np.empty((N, W), np.uint8)
+    cells[:, : W - wg] = grid[: W - wg].T
+    if wg:
+        cells[:, W - wg :] = gap_rows
+    tok_idx = np.asarray(tok_idx, dtype=np.int64)
+    gap_idx = np.asarray(gap_idx, dtype=np.int64)
+    if tok_idx.size == 0 and gap_idx.size == 0:
+        flat = cells.reshape(-1)
+        return prefix + flat[flat != 0].tobytes()
+    return _splice(cells, W - wg, gaps, L, C, prefix, tok_idx, tok_raw, gap_idx, gap_raw)
+
+
+def _gap_cells(gaps: list, L: int, C: int):
+    """The gap cells of every row, their width, and the text before the first number: a frame's
+    lead gap (slot 0) is written after the previous frame's last gap."""
+    lead = gaps[0]
+    after = [gaps[c + 1] + (lead if c == C - 1 else b"") for c in range(C)]
+    wg = max(map(len, after)) if after else 0
+    table = np.zeros((C, wg), np.uint8)
+    for c, g in enumerate(after):
+        table[c, : len(g)] = np.frombuffer(g, np.uint8)
+    rows = np.tile(table, (L, 1))
+    if lead:  # the last frame's last gap has no next frame's lead after it
+        rows[-1] = 0
+        rows[-1, : len(gaps[C])] = np.frombuffer(gaps[C], np.uint8)
+    return rows, wg, lead
+
+
+def _splice(cells, gap_at, gaps, L, C, prefix, tok_idx, tok_raw, gap_idx, gap_raw) -> bytes:
+    """Compact the cells with the exceptions written in: a number's row part blanked and its text
+    inserted; a gap's likewise (a lead gap lives in the previous row's gap cells)."""
+    N, W = cells.shape
+    raw_gap = dict(zip(gap_idx.tolist(), gap_raw))
+    inserts = []  # (row, after the number?, bytes)
+    cells[tok_idx, :gap_at] = 0
+    for k, raw in zip(tok_idx.tolist(), tok_raw):
+        inserts.append((k, 0, raw))
+    rows = set()
+    for g in raw_gap:
+        t, slot = divmod(g, C + 1)
+        if slot == 0 and t == 0:
+            prefix = raw_gap[g]
+            continue
+        rows.add(t * C + slot - 1 if slot else t * C - 1)
+    lead = gaps[0]
+    for r in sorted(rows):
+        t, c = divmod(r, C)
+        text = raw_gap.get(t * (C + 1) + c + 1, gaps[c + 1])
+        if c == C - 1 and t + 1 < L and (lead or (t + 1) * (C + 1) in raw_gap):
+            text = text + raw_gap.get((t + 1) * (C + 1), lead)
+        cells[r, gap_at:] = 0
+        inserts.append((r, 1, text))
+    filled = cells != 0
+    row_len = filled.sum(axis=1)
+    start = np.cumsum(row_len) - row_len
+    inserts.sort(key=lambda x: (x[0], x[1]))
+    pos = []
+    for r, part, text in inserts:
+        at = int(start[r]) + (int(filled[r, :gap_at].sum()) if part else 0)
+        pos.append(np.full(len(text), at, np.int64))
+    flat = cells.reshape(-1)
+    body = flat[filled.reshape(-1)]
+    if inserts:
+        body = np.insert(body, np.concatenate(pos), np.frombuffer(b"".join(t for _, _, t in inserts), np.uint8))
+    return prefix + body.tobytes()
+
+
+def _render_scatter(main, code, fine, cols: Columns, gaps: list, tok_idx, tok_raw, gap_idx, gap_raw) -> bytes:
+    """`render_frames` number by number at computed offsets: any input (NUL bytes in gaps,
+    digits beyond 2^53); the slower path."""
+    L, C = main.shape
+    if L == 0:
+        return b""
     tok_idx = np.asarray(tok_idx, dtype=np.int64)
     gap_idx = np.asarray(gap_idx, dtype=np.int64)
     groups = []
