@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..codec import quat
+from ..codec.channels import POS_DOFS as _POS_DOFS
+from ..codec.channels import ROT_DOFS as _ROT_DOFS
+from ..codec.channels import amc_motion
 from ..codec.clip import Clip
 from ..codec.errors import InputNotFoundError, InvalidClipError, InvalidParameterError, ParseError
 from ..codec.skeleton import Skeleton
@@ -33,8 +35,6 @@ from ._text import (MAX_ABS, MAX_FRAME_TIME, MIN_FRAME_TIME, Chunk, check_input,
 
 __all__ = ["read_asf", "read_amc", "find_asf", "choose_asf", "AsfSkeleton"]
 
-_ROT_DOFS = ("rx", "ry", "rz")
-_POS_DOFS = ("tx", "ty", "tz")
 _CONTROL = re.compile(r"[\x00-\x1f\x7f]")  # in a name that reaches a terminal
 _AXES = {"".join(p) for p in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")}
 # ``:units length L``: lengths are inches / L. CMU and HDM05 write 0.45; a scale outside this
@@ -391,9 +391,9 @@ def read_amc(path, asf=None, fps: float = 120.0) -> Clip:
         skel = asf if isinstance(asf, AsfSkeleton) else read_asf(asf)
     p, data = read_bytes(path)
     spath = str(p)
-    values, start, degrees = _amc_values(data, spath, skel)
+    values, _, degrees = _amc_values(data, spath, skel)
     del data
-    rotations, translations = _amc_motion(skel, values, start, degrees)
+    rotations, translations = amc_motion(skel.skeleton, skel.dofs, skel.axes, values, degrees)
     del values
     try:
         return Clip(
@@ -626,36 +626,3 @@ def _frame_line_number(data: bytes, parts, frame: int) -> int:
             return int(ch.line_number[_AmcChunk(ch, arr, 0).frame_lines[frame]])
         frame -= nframes
     return None
-
-
-_BLOCK = 1 << 18  # values converted at a time: bounds the temporaries of long clips
-
-
-def _amc_motion(skel: AsfSkeleton, values: np.ndarray, start, degrees: bool):
-    sk = skel.skeleton
-    frames = values.shape[0]
-    count = sk.joint_count
-    rotations = np.zeros((frames, count, 4))
-    rotations[..., 3] = 1.0
-    translations = np.broadcast_to(sk.offsets, (frames, count, 3)).copy()
-    groups: dict[str, list[tuple[int, list[int]]]] = {}
-    for name, (j, c0, n) in start.items():
-        dof = skel.dofs[j]
-        order = "".join(d[1] for d in dof if d in _ROT_DOFS)
-        if order:
-            cols = [c0 + k for k, d in enumerate(dof) if d in _ROT_DOFS]
-            groups.setdefault(order, []).append((j, cols))
-        for k, d in enumerate(dof):
-            if d in _POS_DOFS:  # root only (bones with translation dofs are rejected by read_asf)
-                # AMC root translations are absolute (the ASF position is the rest pose only)
-                translations[:, j, "xyz".index(d[1])] = values[:, c0 + k]
-    step = max(1, _BLOCK // max(1, values.shape[1]))
-    for order, members in groups.items():
-        joints = [m[0] for m in members]
-        cols = np.array([m[1] for m in members])
-        c = skel.axes[joints]
-        cc = quat.conj(c)
-        for t in range(0, frames, step):
-            m = quat.from_euler(values[t: t + step, cols], order, degrees=degrees)  # (block, n, 4), extrinsic
-            rotations[t: t + step, joints] = quat.mul(quat.mul(c, m), cc)
-    return rotations, translations

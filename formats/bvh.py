@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..codec import quat
+from ..codec.channels import bvh_motion as _channels_to_motion
+from ..codec.channels import channel_layout as _layout
 from ..codec.clip import Clip
 from ..codec.errors import InvalidClipError, ParseError
 from ..codec.kinematics import skeleton_height
@@ -346,56 +347,6 @@ def _frame_values(data: bytes, start: int, first_line: int, claimed: int, nchan:
             raise ParseError(f"frame {k} holds NaN or infinity", path, line)
         raise ParseError(f"frame {k}: {v:.6g} is beyond ±{MAX_ABS:g}, more than any capture holds", path, line)
     return values
-
-
-def _layout(skeleton: Skeleton):
-    """Every joint's channel columns, grouped for vectorized work: ``{rotation order: (joints,
-    (n, k) columns)}`` with joints ascending, and ``{position axis 0-2: (joints, columns)}``."""
-    chans = skeleton.channels
-    first = np.cumsum([0] + [len(c) for c in chans])[:-1]
-    by_layout: dict[tuple[str, ...], list[int]] = {}
-    for j, ch in enumerate(chans):
-        by_layout.setdefault(ch, []).append(j)
-    rot: dict[str, list] = {}
-    pos: dict[int, list] = {}
-    for ch, joints in by_layout.items():
-        joints = np.array(joints, dtype=np.int64)
-        c0 = first[joints]
-        ks = [k for k, c in enumerate(ch) if c in ROTATION_CHANNELS]
-        if ks:
-            rot.setdefault("".join(ch[k][0] for k in ks), []).append((joints, c0[:, None] + np.array(ks)))
-        for k, c in enumerate(ch):
-            if c in POSITION_CHANNELS:
-                pos.setdefault("XYZ".index(c[0]), []).append((joints, c0 + k))
-    rot_groups = {}
-    for axes, parts in rot.items():
-        joints = np.concatenate([p[0] for p in parts])
-        order = np.argsort(joints, kind="stable")
-        rot_groups[axes] = (joints[order], np.concatenate([p[1] for p in parts])[order])
-    pos_groups = {a: (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])) for a, parts in pos.items()}
-    return rot_groups, pos_groups
-
-
-_BLOCK = 1 << 18  # channel values converted at a time: bounds the temporaries of long clips
-
-
-def _channels_to_motion(skeleton: Skeleton, values: np.ndarray):
-    frames = values.shape[0]
-    count = skeleton.joint_count
-    rotations = np.zeros((frames, count, 4))
-    rotations[..., 3] = 1.0
-    translations = np.broadcast_to(skeleton.offsets, (frames, count, 3)).copy()
-    hint = np.zeros((frames, count, 3))
-    rot_groups, pos_groups = _layout(skeleton)
-    for axis, (joints, cols) in pos_groups.items():
-        translations[:, joints, axis] = values[:, cols]
-    step = max(1, _BLOCK // max(1, values.shape[1]))
-    for axes, (joints, cols) in rot_groups.items():
-        for t in range(0, frames, step):
-            angles = values[t: t + step, cols]  # (block, n, k)
-            rotations[t: t + step, joints] = quat.from_euler(angles, axes)
-            hint[t: t + step, joints, : len(axes)] = angles
-    return rotations, translations, hint
 
 
 def _tait_bryan(axes: str) -> bool:
