@@ -27,7 +27,7 @@ from .skeleton import Skeleton
 from .streams import join
 from .units import Unit
 
-__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "basis_matrix"]
+__all__ = ["ClipDecoder", "open_decoder", "read_meta", "read_skeleton", "resolve_skeleton", "basis_matrix"]
 
 # chunk frames: a list indexed by chunk number, or a function of the chunk number
 Chunks = Sequence[bytes] | Callable[[int], bytes]
@@ -44,6 +44,15 @@ def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
     the skeleton's frame (None when there is none); ``dctx``: a decompressor with the file's
     dictionary (SPEC 3.1)."""
     meta = unpack_meta(decompress(frame, f"{what} metadata", dctx), what)
+    resolve_skeleton(meta, what, skeletons)
+    missing = [k for k in REQUIRED if k not in meta]
+    if missing:
+        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
+    return meta
+
+
+def resolve_skeleton(meta: dict, what: str, skeletons=None) -> None:
+    """SPEC 4.1: put the skeleton a ``skeleton_ref`` names into ``meta["skeleton"]``."""
     if "skeleton_ref" in meta and "skeleton" not in meta:
         ref = meta["skeleton_ref"]
         found = None
@@ -52,10 +61,19 @@ def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
         if found is None:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
         meta["skeleton"] = found if isinstance(found, dict) else read_skeleton(found, f"{what}: skeleton {ref!r}")
-    missing = [k for k in REQUIRED if k not in meta]
-    if missing:
-        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
-    return meta
+
+
+def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip") -> "ClipDecoder":
+    """The decoder a clip's metadata frame calls for: a `ClipDecoder`, or for a lossless clip
+    (SPEC 7) a `lossless_clip.LosslessDecoder`; same arguments as `ClipDecoder`."""
+    from . import lossless_clip
+
+    kind = lossless_clip.meta_kind(decompress(meta_frame, f"{what} metadata", dctx))
+    if kind == lossless_clip.KIND:
+        return lossless_clip.LosslessDecoder(meta_frame, skeletons, None, what)
+    if kind is not None:
+        raise FormatError(f"{what}: unknown clip kind {kind!r} (written by a newer mocodec?)")
+    return ClipDecoder(meta_frame, skeletons, dctx, what)
 
 
 def read_skeleton(frame: bytes, where: str) -> dict:

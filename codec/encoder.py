@@ -611,9 +611,15 @@ class EncodedClip:
     meta: dict  # the metadata frame's fields (SPEC 4)
     raw_bytes: int  # 7 float32 per joint per frame: the raw basis
 
+    lossless = False  # a lossless clip (SPEC 7) is `lossless_clip.LosslessClip`
+
     @property
     def size(self) -> int:
         return sum(len(f) for f in self.frames)
+
+    def meta_frame(self, meta: dict, level: int) -> bytes:
+        """A metadata frame for ``meta`` (this clip's fields as a container edits them)."""
+        return compress(pack_meta(meta), level)
 
 
 def _plan_size(plan: Plan) -> int:

@@ -34,10 +34,10 @@ import struct
 from dataclasses import dataclass, field
 
 import numpy as np
-import zstandard
 
 from .decimal import GENERAL, Columns, fine_digits
 from .errors import CorruptDataError
+from .layout import compress, decompress
 
 __all__ = ["Chunk", "encode_chunk", "decode_chunk", "TURN_DEGREES", "DEFAULT_LEVEL"]
 
@@ -264,16 +264,11 @@ def _read_exceptions(rd: _Reader, limit: int):
 # --------------------------------------------------------------------------- chunk
 
 
-def _compressor(level: int, dictionary: bytes | None):
-    d = zstandard.ZstdCompressionDict(dictionary) if dictionary else None
-    return zstandard.ZstdCompressor(level=level, dict_data=d, write_checksum=False, write_dict_id=False)
-
-
-def encode_chunk(chunk: Chunk, cols: Columns, level: int = DEFAULT_LEVEL, dictionary: bytes | None = None) -> bytes:
-    """The chunk's bytes: ``u32 n``, a zstd frame of ``n`` bytes (with the archive's
-    ``dictionary``, if any), then the residuals' raw low bits."""
+def encode_chunk(chunk: Chunk, cols: Columns, level: int = DEFAULT_LEVEL) -> bytes:
+    """The chunk's bytes: ``u32 n``, a zstd frame of ``n`` bytes, then the residuals' raw low
+    bits (which zstd cannot shrink: kept out of its way)."""
     packed, low = pack_chunk(chunk, cols)
-    frame = _compressor(level, dictionary).compress(packed)
+    frame = compress(packed, level)
     return struct.pack("<I", len(frame)) + frame + low
 
 
@@ -364,19 +359,18 @@ def pack_chunk(chunk: Chunk, cols: Columns) -> tuple[bytes, bytes]:
     return b"".join(parts), b"".join(low)
 
 
-def decode_chunk(blob: bytes, cols: Columns, dictionary: bytes | None = None, max_bytes: int = 1 << 31) -> Chunk:
+def decode_chunk(blob: bytes, cols: Columns, what: str = "lossless chunk") -> Chunk:
     """Inverse of `encode_chunk`; CorruptDataError on any inconsistency."""
     if len(blob) < 4:
-        raise CorruptDataError("lossless chunk shorter than its header")
+        raise CorruptDataError(f"{what}: shorter than its header")
     n = struct.unpack_from("<I", blob)[0]
     if 4 + n > len(blob):
-        raise CorruptDataError("lossless chunk is shorter than its zstd frame")
-    d = zstandard.ZstdCompressionDict(dictionary) if dictionary else None
+        raise CorruptDataError(f"{what}: shorter than its zstd frame")
+    data = decompress(bytes(blob[4 : 4 + n]), what)
     try:
-        data = zstandard.ZstdDecompressor(dict_data=d).decompress(blob[4 : 4 + n], max_output_size=max_bytes)
-    except zstandard.ZstdError as e:
-        raise CorruptDataError(f"lossless chunk: zstd frame does not decode ({e})") from None
-    return unpack_chunk(data, cols, blob[4 + n :])
+        return unpack_chunk(data, cols, bytes(blob[4 + n :]))
+    except CorruptDataError as e:
+        raise CorruptDataError(f"{what}: {e}") from None
 
 
 def unpack_chunk(data: bytes, cols: Columns, low: bytes = b"") -> Chunk:

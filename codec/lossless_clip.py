@@ -1,0 +1,199 @@
+"""A lossless clip (SPEC.md section 7): its metadata frame, and its decoder to motion.
+
+The metadata frame of a lossless clip is ``u32 n``, ``n`` bytes of JSON with ``"kind":
+"lossless"``, then the source file's text part: its head, its tail and the template gaps, back
+to back (their lengths in ``text_lengths``). Its chunks are `codec.lossless` chunks. The clip
+decodes to the channel values the source file wrote, and those to motion with the readers' own
+math (`codec.channels`), so a lossless clip's motion is what reading the source file gives.
+Lossless clips never use the archive's zstd dictionary.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from . import quat
+from .channels import amc_motion, bvh_motion
+from .clip import nominal_rate
+from .decimal import FIXED, GENERAL, Columns, values
+from .decoder import ClipDecoder, resolve_skeleton
+from .encoder import EncodedClip
+from .errors import CorruptDataError, FormatError
+from .layout import compress, decompress
+from .lossless import Chunk, decode_chunk
+from .skeleton import Skeleton
+
+__all__ = ["KIND", "TEXT_KINDS", "pack_meta", "unpack_meta", "LosslessClip", "LosslessDecoder", "meta_kind"]
+
+KIND = "lossless"  # the metadata's "kind" (stored: never renamed)
+TEXT_KINDS = ("bvh", "amc")
+REQUIRED = ("kind", "frame_count", "frame_time", "unit", "skeleton", "chunk_starts", "text", "columns", "motion",
+            "value_columns", "text_lengths")
+
+
+def pack_meta(meta: dict, text: list) -> bytes:
+    """The metadata frame's content: ``u32 n``, JSON, the text parts (head, tail, gaps)."""
+    meta = dict(meta, text_lengths=[len(t) for t in text])
+    body = json.dumps(meta, separators=(",", ":")).encode("utf-8")
+    return len(body).to_bytes(4, "little") + body + b"".join(text)
+
+
+def unpack_meta(data: bytes, what: str) -> tuple[dict, list]:
+    """``(JSON fields, text parts)`` of a metadata frame's content (fields not yet checked)."""
+    try:
+        n = int.from_bytes(data[:4], "little")
+        if 4 + n > len(data):
+            raise ValueError("its JSON runs past the frame")
+        meta = json.loads(data[4 : 4 + n].decode("utf-8"))
+        lengths = [int(x) for x in meta["text_lengths"]]
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
+        raise FormatError(f"{what}: malformed metadata ({e})") from None
+    if any(x < 0 for x in lengths) or 4 + n + sum(lengths) != len(data):
+        raise FormatError(f"{what}: malformed metadata (text_lengths do not add up to the bytes after the JSON)")
+    parts, pos = [], 4 + n
+    for x in lengths:
+        parts.append(data[pos : pos + x])
+        pos += x
+    return meta, parts
+
+
+def meta_kind(content: bytes) -> str | None:
+    """The ``kind`` field of a metadata frame's content, or None (a lossy clip's metadata has
+    none), without reading the rest."""
+    try:
+        n = int.from_bytes(content[:4], "little")
+        meta = json.loads(content[4 : 4 + n].decode("utf-8"))
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return meta.get("kind") if isinstance(meta, dict) else None
+
+
+class LosslessClip(EncodedClip):
+    """An encoded lossless clip: `EncodedClip` plus where `restore` writes its source file
+    (``path``, relative) and the text parts its metadata frame carries."""
+
+    lossless = True
+
+    def __init__(self, name, frames, first_frames, config, meta, raw_bytes, path: str, text: list):
+        super().__init__(name, frames, first_frames, config, meta, raw_bytes)
+        self.path = path
+        self.text = text
+
+    def meta_frame(self, meta: dict, level: int) -> bytes:
+        return compress(pack_meta(meta, self.text), level)
+
+
+class LosslessDecoder(ClipDecoder):
+    """A lossless clip's decoder: the `ClipDecoder` interface (chunks, ranges, poses), plus the
+    source's text: ``text_parts`` (head, tail, template gaps), ``columns`` (the number styles)
+    and `chunk_content` (a chunk's integers and exceptions, from which formats/lossless.py
+    renders its text)."""
+
+    def __init__(self, meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip"):
+        self.what = what
+        self._dctx = None  # never the dictionary
+        meta, parts = unpack_meta(decompress(meta_frame, f"{what} metadata"), what)
+        resolve_skeleton(meta, what, skeletons)
+        missing = [k for k in REQUIRED if k not in meta]
+        if missing or meta.get("kind") != KIND:
+            raise FormatError(f"{what}: lossless metadata lacks {', '.join(missing) or 'kind lossless'}")
+        try:
+            self.skeleton = Skeleton.from_dict(meta["skeleton"])
+            self.frame_count = int(meta["frame_count"])
+            self.starts = np.asarray(meta["chunk_starts"], dtype=np.int64)
+            self.columns = Columns.from_dict(meta["columns"])
+            self.value_columns = np.asarray(meta["value_columns"], dtype=np.int64)
+            motion = meta["motion"]
+            self.channels = motion["channels"]
+            if self.channels == "amc":
+                self.dofs = [tuple(str(d) for d in dof) for dof in motion["dofs"]]
+                self.axes = np.asarray(motion["axes"], dtype=np.float64).reshape(-1, 4)
+                self.degrees = bool(motion["degrees"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise FormatError(f"{what}: malformed metadata ({e})") from None
+        self._check(meta, parts)
+        self.meta = meta
+        self.text_parts = parts
+        self.rate = nominal_rate(float(meta["frame_time"]))
+        self.chunk_count = int(self.starts.size)
+        self._starts = self.starts.tolist()
+
+    def _check(self, meta, parts):
+        what, cols = self.what, self.columns
+        C = cols.count
+        shapes = {getattr(cols, k).shape for k in Columns.FIELDS}
+        if shapes != {(C,)} or C < 1 or not np.isin(cols.style, (FIXED, 1, GENERAL)).all():
+            raise FormatError(f"{what}: lossless columns are malformed")
+        if (cols.digits < 0).any() or (cols.digits > 17).any() or (cols.least < 0).any() or (cols.least > cols.digits).any():
+            raise FormatError(f"{what}: lossless columns have digits out of range")
+        if (np.abs(cols.scale) > 400).any() or (cols.expw < 0).any() or (cols.expw > 4).any():
+            raise FormatError(f"{what}: lossless columns have a scale or exponent width out of range")
+        if ((cols.style == GENERAL) & (cols.digits < 1)).any():
+            raise FormatError(f"{what}: a GENERAL lossless column needs at least 1 significant digit")
+        if len(parts) != C + 3:
+            raise FormatError(f"{what}: lossless text part needs head, tail and {C + 1} gaps, has {len(parts)} parts")
+        if self.channels == "bvh":
+            width = self.skeleton.channel_count
+        elif self.channels == "amc":
+            if len(self.dofs) != self.skeleton.joint_count or self.axes.shape != (self.skeleton.joint_count, 4):
+                raise FormatError(f"{what}: AMC dofs and axes do not match the skeleton")
+            width = sum(len(d) for d in self.dofs)
+        else:
+            raise FormatError(f"{what}: unknown motion channels {self.channels!r}")
+        vc = self.value_columns
+        used = vc[vc >= 0]
+        if vc.shape != (C,) or (vc < -1).any() or (vc >= width).any() or np.unique(used).size != used.size or used.size != width:
+            raise FormatError(f"{what}: value_columns must give each of the {width} channel values exactly one column")
+        st = self.starts
+        if st.ndim != 1 or st.size < 1 or st[0] != 0 or (np.diff(st) <= 0).any() or st[-1] >= self.frame_count:
+            raise FormatError(f"{what}: chunk_starts must start at 0 and increase below frame_count")
+        self.width = width
+
+    def _length(self, c: int) -> int:
+        return (self._starts[c + 1] if c + 1 < len(self._starts) else self.frame_count) - self._starts[c]
+
+    def chunk_content(self, c: int, frame: bytes) -> Chunk:
+        """Chunk c's integers and exceptions, checked against the metadata."""
+        what = f"{self.what}, chunk {c}"
+        out = decode_chunk(frame, self.columns, what)
+        if out.main.shape[0] != self._length(c):
+            raise CorruptDataError(f"{what}: {out.main.shape[0]} frames, its metadata says {self._length(c)}")
+        return out
+
+    def values(self, c: int, frame: bytes) -> np.ndarray:
+        """``(L, W)`` float64: chunk c's channel values in the readers' layout, each the
+        ``float()`` of its text."""
+        ch = self.chunk_content(c, frame)
+        text_values = values(ch.main, ch.code, ch.fine, self.columns)
+        if ch.tok_idx.size:
+            flat = text_values.reshape(-1)
+            for k, raw in zip(ch.tok_idx.tolist(), ch.tok_raw):
+                try:
+                    flat[k] = float(raw)
+                except ValueError:
+                    flat[k] = np.nan
+        out = np.empty((text_values.shape[0], self.width))
+        keep = self.value_columns >= 0
+        out[:, self.value_columns[keep]] = text_values[:, keep]
+        return out
+
+    def chunk(self, c: int, frame: bytes, out=None):
+        """Local rotations ``(L, J, 4)`` (sign-continuous) and translations ``(L, J, 3)`` of chunk c."""
+        v = self.values(c, frame)
+        if self.channels == "bvh":
+            rot, tr, _ = bvh_motion(self.skeleton, v)
+        else:
+            rot, tr = amc_motion(self.skeleton, self.dofs, self.axes, v, self.degrees)
+        rot = quat.continuous(rot, axis=0)
+        if out is None:
+            return rot, tr
+        out[0][...] = rot
+        out[1][...] = tr
+        return out
+
+    def rows(self, c: int, frame: bytes, rows):
+        r, t = self.chunk(c, frame)
+        rows = list(rows)
+        return r[rows], t[rows]
