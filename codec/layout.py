@@ -34,7 +34,7 @@ __all__ = ["FORMAT_VERSION", "ZSTD_LEVEL", "ZSTD_LEVEL_HIGH", "zstd_level", "com
            "dictionary_decompressor", "train_dictionary", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
            "pack_chunk", "unpack_chunk", "planes", "zigzag", "unzigzag"]
 
-FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
+FORMAT_VERSION = 2  # append-only history in SPEC.md; a decoder reads the versions it knows
 
 # -- zstd frames (SPEC 3) -------------------------------------------------------------------------
 

@@ -72,14 +72,15 @@ def meta_kind(content: bytes) -> str | None:
 
 class LosslessClip(EncodedClip):
     """An encoded lossless clip: `EncodedClip` plus where `restore` writes its source file
-    (``path``, relative) and the text parts its metadata frame carries."""
+    (``path``, relative), the text parts its metadata frame carries and the source's sha256."""
 
     lossless = True
 
-    def __init__(self, name, frames, first_frames, config, meta, raw_bytes, path: str, text: list):
+    def __init__(self, name, frames, first_frames, config, meta, raw_bytes, path: str, text: list, sha256: str):
         super().__init__(name, frames, first_frames, config, meta, raw_bytes)
         self.path = path
         self.text = text
+        self.sha256 = sha256  # of the source file, hex
 
     def meta_frame(self, meta: dict, level: int) -> bytes:
         return compress(pack_meta(meta, self.text), level)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..codec.errors import InvalidParameterError
 
-__all__ = ["atomic_writer", "atomic_path", "refuse_overwrite_input"]
+__all__ = ["atomic_writer", "atomic_path", "refuse_overwrite_input", "write_new"]
 
 
 @contextlib.contextmanager
@@ -59,3 +59,34 @@ def refuse_overwrite_input(output, inputs) -> None:
         with contextlib.suppress(OSError):
             if os.path.samefile(out, src):
                 raise InvalidParameterError(f"{out}: is also an input; refusing to overwrite it (choose another output name)")
+
+
+def write_new(path, data: bytes) -> Path:
+    """Write ``data`` as a new file at ``path``, atomically and never over an existing file:
+    a temporary file beside it, then a hard link to the name (which fails if the name is
+    taken, even by a file made in the meantime); InvalidParameterError if it exists."""
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if target.exists() or target.is_symlink():
+        raise InvalidParameterError(f"{target}: already exists; refusing to overwrite it")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        try:
+            os.link(tmp, target)
+        except FileExistsError:
+            raise InvalidParameterError(f"{target}: already exists; refusing to overwrite it") from None
+        except OSError:  # a file system without hard links: the check above, then a rename
+            if target.exists():
+                raise InvalidParameterError(f"{target}: already exists; refusing to overwrite it") from None
+            os.replace(tmp, target)
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    return target

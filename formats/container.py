@@ -17,6 +17,7 @@ them); this module only stores, finds and checks them.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import zlib
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..codec.clip import Clip
-from ..codec.decoder import ClipDecoder, read_skeleton
+from ..codec.decoder import ClipDecoder, open_decoder, read_skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
@@ -58,7 +59,7 @@ def _text(value) -> str:
 
 
 def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None, names: list[str] | None = None,
-                  share_skeletons: bool = True) -> dict:
+                  share_skeletons: bool = True, texts: list | None = None) -> dict:
     """Write clips into one new file at ``path`` atomically; returns what each part costs in it.
 
     ``dictionary``: compress the clips' frames with a zstd dictionary trained on them, stored
@@ -67,15 +68,18 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
     each clip (unique; default: each clip's name made safe by `clip_name`, numbered past
     repeats). ``share_skeletons``: store a skeleton two or more clips share once (SPEC 4.1);
     False keeps every clip's frames exactly as the encoder made them (with ``dictionary=False``).
+    ``texts``: source files kept as bytes (``.path``, ``.data``: `formats.lossless.TextFile`),
+    which `Archive.read_file` gives back beside the lossless clips' sources (SPEC 7).
 
     Returns ``{"names": [...], "clip_bytes": [...]`` (each clip's stored frames, after shared
     skeletons and the dictionary), ``"skeletons", "skeleton_count", "dictionary", "catalog"``
-    (stored bytes of what the clips share), ``"catalog_crc32", "file_bytes"}``; the file's
-    size less all those is HDF5's own structure.
+    (stored bytes of what the clips share), ``"text_bytes"`` (the text files' frames),
+    ``"catalog_crc32", "file_bytes"}``; the file's size less all those is HDF5's own structure.
     """
     import h5py
 
-    if not clips:
+    texts = list(texts or [])
+    if not clips and not texts:
         raise InvalidParameterError("nothing to write: no clips")
     if names is None:
         taken: set = set()
@@ -90,7 +94,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
         with h5py.File(tmp, "w", libver=("v110", "v110"), meta_block_size=0) as f:
             # the root's attributes are written last, once its links exist: 128 bytes less
             # unused header space in a one-clip file
-            root = {"format": _fixed(FORMAT_NAME), "format_version": np.int64(FORMAT_VERSION), "writer": _fixed(WRITER)}
+            root = {"format": _fixed(FORMAT_NAME), "format_version": np.int64(_version_of(clips, texts)), "writer": _fixed(WRITER)}
             # one configuration in the catalog when every clip shares it (an archive made by
             # one command), else one per clip
             configs = {json.dumps(enc.config, sort_keys=True, separators=(",", ":")) for enc in clips}
@@ -113,14 +117,18 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                 if key in refs:
                     meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
                     meta["skeleton_ref"] = refs[key]
-                    frames = [compress(pack_meta(meta), level)] + frames[1:]
+                    frames = [enc.meta_frame(meta, level)] + frames[1:]
                 stored.append(frames)
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
-            use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
-            trained = train_dictionary(stored, max(levels), always=dictionary is True) if use else None
+            # (lossless clips never use it: SPEC 7)
+            lossy = [i for i, enc in enumerate(clips) if not enc.lossless]
+            use = len(lossy) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
+            trained = train_dictionary([stored[i] for i in lossy], max(levels), always=dictionary is True) if use and lossy else None
             dictionary_bytes = 0
             if trained is not None:
-                content, stored = trained
+                content, recompressed = trained
+                for i, frames in zip(lossy, recompressed):
+                    stored[i] = frames
                 frame = compress(content)
                 _write_frame(f, "dictionary", frame)
                 dictionary_bytes = len(frame)
@@ -137,10 +145,14 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     rows.append((offset, len(b), zlib.crc32(b), first))
                     offset += len(b)
                 parts.append(b"".join(frames))
-            catalog = {"clips": entries} | ({"config": clips[0].config} if shared else {})
+            clip_bytes = [len(p) for p in parts]
+            files, offset = _source_rows(clips, entries, texts, rows, parts, offset)
+            catalog = {"clips": entries} | ({"config": clips[0].config} if shared and clips else {})
+            if files:
+                catalog["files"] = files
             text = json.dumps(catalog, sort_keys=True, separators=(",", ":")).encode("utf-8")
             index = np.array(rows, dtype="<u8").reshape(-1, 4)
-            frame = compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels))
+            frame = compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels, default=9))
             ds = _byte_dataset(f, "frames", parts)
             ds.attrs["catalog"] = np.frombuffer(frame, dtype=np.uint8)
             ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
@@ -148,8 +160,9 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                 f.attrs[key] = value
         _flush(tmp)  # on storage before its name is (a collection's index may name it next)
         file_bytes = tmp.stat().st_size
-    return {"names": list(names), "clip_bytes": [len(p) for p in parts], "skeletons": skeleton_bytes,
+    return {"names": list(names), "clip_bytes": clip_bytes, "skeletons": skeleton_bytes,
             "skeleton_count": len(refs), "dictionary": dictionary_bytes, "catalog": len(frame),
+            "text_bytes": sum(map(len, parts[len(clips):])),
             "catalog_crc32": zlib.crc32(frame), "file_bytes": file_bytes}
 
 
@@ -180,6 +193,32 @@ def read_encoded(archive: "Archive", name: str) -> EncodedClip:
         raise FormatError(f"{where}: the catalog does not say which settings made it; not a partial output")
     return EncodedClip(meta["name"], frames, [int(x) for x in index[:, 3]], config, meta,
                        raw_bytes=dec.frame_count * dec.skeleton.joint_count * 7 * 4)
+
+
+def _version_of(clips, texts) -> int:
+    """The lowest format version that holds these clips and files: lossless clips and source
+    files came with version 2 (SPEC 7); a file without them stays readable by version 1."""
+    return FORMAT_VERSION if texts or any(enc.lossless for enc in clips) else 1
+
+
+def _source_rows(clips, entries, texts, rows, parts, offset):
+    """The catalog's ``files`` (SPEC 7): each lossless clip's source, then each text file as one
+    more frame of /frames (a zstd frame of its bytes) after every clip's rows."""
+    files, seen = [], set()
+    for enc, entry in zip(clips, entries):
+        if enc.lossless:
+            files.append({"path": enc.path, "clip": entry["name"], "sha256": enc.sha256})
+            seen.add(enc.path)
+    for t in texts:
+        if t.path in seen:
+            raise InvalidParameterError(f"two source files would be stored as {t.path!r}")
+        seen.add(t.path)
+        frame = compress(t.data, 19)
+        files.append({"path": t.path, "row": len(rows), "sha256": hashlib.sha256(t.data).hexdigest()})
+        rows.append((offset, len(frame), zlib.crc32(frame), 0))
+        offset += len(frame)
+        parts.append(frame)
+    return files, offset
 
 
 # A dataset this small is kept in its object header (HDF5's compact layout): no block of its
@@ -310,6 +349,8 @@ class Archive:
                 raise FormatError(f"{self.path}: /frames has no {key} attribute (an incomplete or damaged file)")
         self._entries, self._index, self._config = self._catalog()
         self.names = list(self._entries)
+        self._files = self._source_files()
+        self.files = list(self._files)
         self._dctx = self._dictionary()
 
     def __enter__(self):
@@ -342,7 +383,7 @@ class Archive:
         index = np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
         clips = catalog.get("clips") if isinstance(catalog, dict) else None
         entries: dict = {}
-        for e in clips if isinstance(clips, list) and clips else [None]:
+        for e in clips if isinstance(clips, list) and (clips or catalog.get("files")) else [None]:
             ok = isinstance(e, dict) and isinstance(e.get("name"), str) and e["name"] not in entries
             rows = e.get("rows") if ok else None
             if not (isinstance(rows, list) and len(rows) == 2 and all(type(r) is int for r in rows)
@@ -352,7 +393,69 @@ class Archive:
             entries[e["name"]] = e
         if self._file["frames"].ndim != 1:
             raise FormatError(f"{self.path}: /frames is not a 1-D dataset")
+        self._catalog_json = catalog
         return entries, index, catalog.get("config")
+
+    def _source_files(self) -> dict:
+        """{stored path: its entry} of the catalog's ``files`` (SPEC 7), checked: each path a
+        safe relative name, once; a clip that is in the catalog, or a row of no clip."""
+        from .lossless import check_relative
+
+        where = f"{self.path}: the catalog"
+        files = self._catalog_json.get("files", [])
+        if not isinstance(files, list):
+            raise FormatError(f"{where} is malformed: files must be a list")
+        taken = np.zeros(self._index.shape[0], bool)
+        for e in self._entries.values():
+            taken[e["rows"][0] : e["rows"][1]] = True
+        out: dict = {}
+        for e in files:
+            ok = isinstance(e, dict) and isinstance(e.get("path"), str) and e["path"] not in out
+            clip, row = (e.get("clip"), e.get("row")) if ok else (None, None)
+            ok = ok and ((isinstance(clip, str) and clip in self._entries and row is None)
+                         or (type(row) is int and clip is None and 0 <= row < taken.size and not taken[row]))
+            if not ok:
+                raise FormatError(f"{where} is malformed: each file needs a unique path and a clip of the catalog "
+                                  f"or a row of no clip (entry {e!r:.200})")
+            try:
+                check_relative(e["path"])
+            except CorruptDataError as err:
+                raise FormatError(f"{where}: {err}") from None
+            if row is not None:
+                taken[row] = True
+            out[e["path"]] = e
+        return out
+
+    def read_file(self, path: str) -> bytes:
+        """A stored source file's bytes, exactly (SPEC 7): a text file's frame, or a lossless
+        clip's source rendered from its chunks."""
+        from .lossless import render_clip
+
+        entry = self._files.get(path)
+        if entry is None:
+            raise InvalidParameterError(f"{self.path}: no stored file {path!r}")
+        if "row" in entry:
+            row = entry["row"]
+            off, length, crc, _ = (int(x) for x in self._index[row])
+            what = f"{self.path}: file {path!r}"
+            with _hdf5_errors(self.path):
+                ds = self._file["frames"]
+                if off + length > ds.shape[0]:
+                    raise CorruptDataError(f"{what}: its frame lies past the end of the data (truncated file?)")
+                raw = ds[off : off + length].tobytes()
+            data = decompress(_verified(raw, crc, what), what)
+        else:
+            name = entry["clip"]
+            dec = self.decoder(name)
+            if not getattr(dec, "text_parts", None):
+                raise FormatError(f"{self.path}: file {path!r} names clip {name!r}, which is not lossless")
+            block = self._span(name, 0, dec.chunk_count - 1)
+            data = render_clip(dec, lambda c: self._frame(name, c + 1, block))
+        digest = entry.get("sha256")
+        if isinstance(digest, str) and hashlib.sha256(data).hexdigest() != digest:
+            raise CorruptDataError(f"{self.path}: file {path!r} does not restore to the bytes stored (sha256 mismatch); "
+                                   f"it is not written")
+        return data
 
     def _dataset(self, name: str):
         """(/frames, the clip's index rows, /frames' length), checked once."""
@@ -417,7 +520,7 @@ class Archive:
         dec = self._decoders.get(name)
         if dec is None:
             what = f"{self.path}: clip {name!r}"
-            dec = ClipDecoder(self._frame(name, 0), self._shared_skeleton, self._dctx, what)
+            dec = open_decoder(self._frame(name, 0), self._shared_skeleton, self._dctx, what)
             _, index, _ = self._dataset(name)
             if index.shape[0] != dec.chunk_count + 1:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.chunk_count}")
@@ -459,8 +562,9 @@ class Archive:
         dec = self.decoder(name)
         meta = dict(dec.meta)
         meta.pop("skeleton")
-        for k in ("constant_rotations", "constant_translations", "rotation_steps", "translation_steps"):
-            meta.pop(k)
+        for k in ("constant_rotations", "constant_translations", "rotation_steps", "translation_steps", "columns", "motion",
+                  "value_columns", "text_lengths"):
+            meta.pop(k, None)
         meta["bytes"] = int(index[:, 1].sum())
         meta["chunk_count"] = int(index.shape[0] - 1)
         meta["config"] = self._entries[name].get("config", self._config)

@@ -13,6 +13,7 @@ file: restored exactly, not decoded as motion.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import struct
@@ -287,7 +288,8 @@ def _lossless_clip(p, data, stored, kind, stored_path, asf, fps, units, chunk_fr
     config = {"settings": {"lossless": True, "chunk_frames": chunk_frames, "zstd_level": level}, "writer": WRITER,
               "format_version": LOSSLESS_VERSION}
     enc = LosslessClip(clip.name, [None] + stored.chunks, [0] + list(stored.firsts), config, meta,
-                       raw_bytes=stored.frames * clip.joint_count * 28, path=stored_path, text=list(stored.parts))
+                       raw_bytes=stored.frames * clip.joint_count * 28, path=stored_path, text=list(stored.parts),
+                       sha256=hashlib.sha256(data).hexdigest())
     enc.frames[0] = enc.meta_frame(meta, level)
     _check_first_frame(enc, clip)
     return enc

@@ -18,7 +18,7 @@ from pathlib import Path
 from ..codec.errors import MocodecError
 from ..codec.markers import Markers
 from ..formats.load import load_clip, load_motion
-from . import codec_cmd, export_cmd, keyframes_cmd, report
+from . import codec_cmd, export_cmd, keyframes_cmd, lossless_cmd, report
 from .info import clip_info, format_clip_info, format_markers_info, markers_info
 from .inputs import add_input_options
 
@@ -101,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=cmd_info)
     keyframes_cmd.add_parsers(sub)
     codec_cmd.add_parsers(sub)
+    lossless_cmd.add_parsers(sub)
     report.add_parser(sub)
     export_cmd.add_parser(sub)
     p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",

@@ -117,6 +117,10 @@ def _kept(stop: Stopped, into: Path | None, out: Path | None) -> str:
 
 
 def cmd_encode(args) -> int:
+    if args.lossless:
+        from .lossless_cmd import encode_lossless
+
+        return encode_lossless(args)
     into = Path(args.into) if args.into else None
     if into is None:
         *given, out = args.paths
@@ -329,6 +333,7 @@ def container_info(path) -> dict:
 
     with Archive(path) as arc:
         clips = [arc.info(n) | {"stored_name": n} for n in arc.names]
+        files = list(arc.files)
         shared = arc.shared_bytes()
         catalog = arc.catalog_bytes
         index = getattr(arc, "index_bytes", 0)  # a collection's index file
@@ -337,7 +342,7 @@ def container_info(path) -> dict:
     for c in clips:
         c["ratio"] = c["frame_count"] * c["joint_count"] * 28 / c["bytes"]
     return {"path": str(path), "file_bytes": size, "payload_bytes": payload, "shared_bytes": shared,
-            "catalog_bytes": catalog, "clips": clips} | ({"index_bytes": index} if index else {})
+            "catalog_bytes": catalog, "clips": clips, "files": files} | ({"index_bytes": index} if index else {})
 
 
 def format_container_info(info: dict) -> str:
@@ -350,7 +355,15 @@ def format_container_info(info: dict) -> str:
     rest = info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"] - info.get("index_bytes", 0)
     lines = [f"{info['path']}: {len(info['clips'])} clip(s), {info['file_bytes']:,} bytes "
              f"({parts}, {rest:,} HDF5 structure and attributes)"]
+    if info.get("files"):
+        lines[0] += f"; {len(info['files'])} source file(s) kept byte for byte (`mocodec restore`)"
     for c in info["clips"]:
+        if c.get("kind") == "lossless":
+            src = c.get("source", {})
+            lines.append(f"  {c['stored_name']}: lossless ({c['text'].upper()} {src.get('file', '?')}), {c['frame_count']} frames, "
+                         f"{c['joint_count']} joints, {c['bytes']:,} bytes, {src.get('bytes', 0) / c['bytes']:.1f}:1 against "
+                         f"the source file, {c['chunk_count']} chunks")
+            continue
         s = (c.get("config") or {}).get("settings", {})
         lines.append(f"  {c['stored_name']}: {c['frame_count']} frames, {c['joint_count']} joints, {c['bytes']:,} bytes, "
                      f"ratio {c['ratio']:.1f}:1, {c['keyframe_count']} keyframes, {c['chunk_count']} chunks, "
@@ -405,6 +418,10 @@ def add_parsers(sub) -> None:
                    help="'high' also grows each joint's step while the bound holds (or can be mended) and "
                         "compresses at zstd level 15 instead of 9: about 6 %% smaller, 20 to 35 times slower to "
                         "encode, 5 %% slower to decode (default: default)")
+    p.add_argument("--lossless", action="store_true",
+                   help="keep every source file byte for byte instead (BVH, AMC and their ASF; folders are searched "
+                        "for all three): `mocodec restore` writes them back with the same sha256, and each BVH or AMC "
+                        "still decodes as motion; the bound, keyframe and effort options do not apply (default: off)")
     p.add_argument("--skip-bad", action="store_true",
                    help="skip an input that cannot be read or encoded, name it with its error, and write the "
                         "rest (default: stop at the first one and write nothing)")
