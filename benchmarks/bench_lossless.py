@@ -2,8 +2,8 @@
 
     python benchmarks/bench_lossless.py [--sets hdm05,bandai,...] [--quick]
 
-For each dev set (ASF files included beside their AMCs), prints the source bytes, mocodec's
-lossless bytes, and in the same run the same files through xz -9e (Python's lzma, preset 9 |
+For each dev set (ASF files included beside their AMCs), prints the source bytes, the bytes of
+the .mch5 file `mocodec encode SET OUT.mch5 --lossless` writes (one archive per set), and in the same run the same files through xz -9e (Python's lzma, preset 9 |
 EXTREME, as ``xz -9e`` writes) and zstd -19 --long (window 2^27, long-distance matching), each
 file compressed on its own and the whole set as one tar; then the ratios to xz and the encode and
 restore speed in MB of source text per CPU second. Every file is checked to restore byte for
@@ -17,13 +17,15 @@ import hashlib
 import io
 import lzma
 import tarfile
+import tempfile
 import time
+from pathlib import Path
 
 import zstandard
 
 from _common import DATA
-from mocodec.formats import lossless as lf
-from mocodec.formats.lossless_text import kind_of
+from mocodec.formats.container import Archive, write_archive
+from mocodec.formats.lossless import TextFile, encode_source, relative_names
 
 SETS = {
     "hdm05": "hdm05",
@@ -62,14 +64,19 @@ def measure(name: str, folder: str, quick: bool) -> dict:
     paths = files_of(folder)
     datas = [p.read_bytes() for p in paths]
     raw = sum(map(len, datas))
-    t = time.process_time()
-    stored = [lf.store(d, kind_of(p.name)) for p, d in zip(paths, datas)]
-    encode = time.process_time() - t
-    t = time.process_time()
-    back = [lf.restore(s) for s in stored]
-    restore = time.process_time() - t
-    bad = [p.name for p, d, b in zip(paths, datas, back) if hashlib.sha256(d).digest() != hashlib.sha256(b).digest()]
-    ours = sum(s.nbytes() for s in stored)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / f"{name}.mch5"
+        t = time.process_time()
+        stored = [encode_source(p, n) for p, n in zip(paths, relative_names(paths))]
+        write_archive(out, [s for s in stored if not isinstance(s, TextFile)], texts=[s for s in stored if isinstance(s, TextFile)])
+        encode = time.process_time() - t
+        ours = out.stat().st_size
+        t = time.process_time()
+        with Archive(out) as a:
+            back = {n: a.read_file(n) for n in a.files}
+        restore = time.process_time() - t
+    names = relative_names(paths)
+    bad = [n for n, dat in zip(names, datas) if hashlib.sha256(back.get(n, b"")).digest() != hashlib.sha256(dat).digest()]
     row = {
         "set": name,
         "files": len(paths),
@@ -80,6 +87,7 @@ def measure(name: str, folder: str, quick: bool) -> dict:
         "encode_mbs": raw / encode / 1e6,
         "restore_mbs": raw / restore / 1e6,
         "bad": bad,
+        "text_files": sum(isinstance(s, TextFile) and s.note is not None for s in stored),
     }
     if not quick:
         tar = tar_of(paths)
@@ -110,6 +118,8 @@ def main():
         print(line)
         if r["bad"]:
             print(f"  NOT RESTORED BYTE FOR BYTE: {', '.join(r['bad'])}")
+        if r["text_files"]:
+            print(f"  {r['text_files']} BVH/AMC file(s) kept as text only (not decodable as motion)")
     raw = sum(r["raw"] for r in rows)
     print(f"all sets: {sum(r['ours'] for r in rows) / sum(r['xz_each'] for r in rows):.3f} x xz -9e (each file)")
 

@@ -70,7 +70,7 @@ def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip
 
     kind = lossless_clip.meta_kind(decompress(meta_frame, f"{what} metadata", dctx))
     if kind == lossless_clip.KIND:
-        return lossless_clip.LosslessDecoder(meta_frame, skeletons, None, what)
+        return lossless_clip.LosslessDecoder(meta_frame, skeletons, dctx, what)
     if kind is not None:
         raise FormatError(f"{what}: unknown clip kind {kind!r} (written by a newer mocodec?)")
     return ClipDecoder(meta_frame, skeletons, dctx, what)

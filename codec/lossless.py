@@ -39,7 +39,7 @@ from .decimal import GENERAL, Columns, fine_digits
 from .errors import CorruptDataError
 from .layout import compress, decompress
 
-__all__ = ["Chunk", "encode_chunk", "decode_chunk", "TURN_DEGREES", "DEFAULT_LEVEL"]
+__all__ = ["Chunk", "encode_chunk", "decode_chunk", "split_blob", "join_blob", "TURN_DEGREES", "DEFAULT_LEVEL"]
 
 TURN_DEGREES = 360
 DEFAULT_LEVEL = 9  # within 2 % of zstd -19 on these streams at ten times the speed
@@ -269,7 +269,7 @@ def encode_chunk(chunk: Chunk, cols: Columns, level: int = DEFAULT_LEVEL) -> byt
     bits (which zstd cannot shrink: kept out of its way)."""
     packed, low = pack_chunk(chunk, cols)
     frame = compress(packed, level)
-    return struct.pack("<I", len(frame)) + frame + low
+    return join_blob(frame, low)
 
 
 def _shifts(zz: np.ndarray, moving: np.ndarray) -> np.ndarray:
@@ -322,7 +322,9 @@ def pack_chunk(chunk: Chunk, cols: Columns) -> tuple[bytes, bytes]:
     warm = (rows < np.maximum(orders, 1)[None, :]).T  # (C, L): row 0 always, then the warm-up rows
     stored = (~still[:, None]) | (rows.T == 0)  # (C, L)
     zz = _zigzag(resid).reshape(L, C).T
-    head = zz[warm & stored]
+    moving = ~still[:, None]
+    head = zz[warm & stored & moving]
+    fixed = zz[still, 0]  # apart: the same from chunk to chunk, which the dictionary learns
     rmask = ~warm & stored
     shift = _shifts(zz, ~still)
     su = shift.astype(np.uint64)[:, None]
@@ -345,6 +347,7 @@ def pack_chunk(chunk: Chunk, cols: Columns) -> tuple[bytes, bytes]:
         lo[unwrapped].astype("<i8").tobytes(),
         ref[has_ref].astype("<u2").tobytes(),
         coef[has_ref].astype("<i2").tobytes(),
+        _planes(fixed),
         _planes(head),
         _planes(rest),
         codes.astype(np.uint8).tobytes(),
@@ -359,16 +362,28 @@ def pack_chunk(chunk: Chunk, cols: Columns) -> tuple[bytes, bytes]:
     return b"".join(parts), b"".join(low)
 
 
-def decode_chunk(blob: bytes, cols: Columns, what: str = "lossless chunk") -> Chunk:
-    """Inverse of `encode_chunk`; CorruptDataError on any inconsistency."""
+def split_blob(blob: bytes, what: str = "lossless chunk") -> tuple[bytes, bytes]:
+    """A chunk's stored bytes as ``(zstd frame, raw low bits)``."""
     if len(blob) < 4:
         raise CorruptDataError(f"{what}: shorter than its header")
     n = struct.unpack_from("<I", blob)[0]
     if 4 + n > len(blob):
         raise CorruptDataError(f"{what}: shorter than its zstd frame")
-    data = decompress(bytes(blob[4 : 4 + n]), what)
+    return bytes(blob[4 : 4 + n]), bytes(blob[4 + n :])
+
+
+def join_blob(frame: bytes, low: bytes) -> bytes:
+    """Inverse of `split_blob` (a container recompressing the frame with its dictionary)."""
+    return struct.pack("<I", len(frame)) + frame + low
+
+
+def decode_chunk(blob: bytes, cols: Columns, what: str = "lossless chunk", dctx=None) -> Chunk:
+    """Inverse of `encode_chunk`; ``dctx`` a decompressor with the archive's dictionary, if it
+    has one; CorruptDataError on any inconsistency."""
+    frame, low = split_blob(blob, what)
+    data = decompress(frame, what, dctx)
     try:
-        return unpack_chunk(data, cols, bytes(blob[4 + n :]))
+        return unpack_chunk(data, cols, low)
     except CorruptDataError as e:
         raise CorruptDataError(f"{what}: {e}") from None
 
@@ -407,8 +422,9 @@ def unpack_chunk(data: bytes, cols: Columns, low: bytes = b"") -> Chunk:
     warm = rows < np.minimum(np.maximum(orders, 1), L)[:, None]  # (C, L)
     stored = (~still[:, None]) | (rows == 0)
     zz = np.zeros((C, L), np.uint64)
-    hmask = warm & stored
+    hmask = warm & stored & ~still[:, None]
     rmask = ~warm & stored
+    zz[still, 0] = rd.planes(int(still.sum()))
     zz[hmask] = rd.planes(int(hmask.sum()))
     zz[rmask] = rd.planes(int(rmask.sum()))
     if shift.any():

@@ -1,11 +1,13 @@
 """A lossless clip (SPEC.md section 7): its metadata frame, and its decoder to motion.
 
 The metadata frame of a lossless clip is ``u32 n``, ``n`` bytes of JSON with ``"kind":
-"lossless"``, then the source file's text part: its head, its tail and the template gaps, back
-to back (their lengths in ``text_lengths``). Its chunks are `codec.lossless` chunks. The clip
+"lossless"``, a 12-byte record per column (its number style and channel), then the source
+file's text part: its head, its tail and the template gaps, back to back (their lengths in
+``text_lengths``). Its chunks are `codec.lossless` chunks. The clip
 decodes to the channel values the source file wrote, and those to motion with the readers' own
 math (`codec.channels`), so a lossless clip's motion is what reading the source file gives.
-Lossless clips never use the archive's zstd dictionary.
+With the archive's zstd dictionary, a lossless clip's metadata frame and its chunks' zstd
+frames are compressed with it, like every clip's frames.
 """
 
 from __future__ import annotations
@@ -30,33 +32,51 @@ __all__ = ["KIND", "TEXT_KINDS", "pack_meta", "unpack_meta", "LosslessClip", "Lo
 KIND = "lossless"  # the metadata's "kind" (stored: never renamed)
 TEXT_KINDS = ("bvh", "amc")
 REQUIRED = ("kind", "frame_count", "frame_time", "unit", "skeleton", "chunk_starts", "text", "columns", "motion",
-            "value_columns", "text_lengths")
+            "text_lengths")
 
 
-def pack_meta(meta: dict, text: list) -> bytes:
-    """The metadata frame's content: ``u32 n``, JSON, the text parts (head, tail, gaps)."""
-    meta = dict(meta, text_lengths=[len(t) for t in text])
+_COLUMN = np.dtype([("style", "u1"), ("digits", "u1"), ("least", "u1"), ("lead", "u1"), ("expw", "u1"), ("upper", "u1"),
+                    ("scale", "<i2"), ("value", "<i4")])  # 12 bytes a column
+
+
+def pack_meta(meta: dict, columns: Columns, value_columns: np.ndarray, text: list) -> bytes:
+    """The metadata frame's content: ``u32 n``, JSON, a 12-byte record per column (its style,
+    and its channel value column as the difference from the previous column's), the text parts
+    (head, tail, gaps)."""
+    meta = dict(meta, columns=columns.count, text_lengths=[len(t) for t in text])
     body = json.dumps(meta, separators=(",", ":")).encode("utf-8")
-    return len(body).to_bytes(4, "little") + body + b"".join(text)
+    rec = np.zeros(columns.count, _COLUMN)
+    for k in ("style", "digits", "least", "lead", "expw", "upper", "scale"):
+        rec[k] = getattr(columns, k)
+    vc = np.asarray(value_columns, dtype=np.int64)
+    rec["value"] = np.diff(vc, prepend=np.int64(-1))
+    return len(body).to_bytes(4, "little") + body + rec.tobytes() + b"".join(text)
 
 
-def unpack_meta(data: bytes, what: str) -> tuple[dict, list]:
-    """``(JSON fields, text parts)`` of a metadata frame's content (fields not yet checked)."""
+def unpack_meta(data: bytes, what: str) -> tuple[dict, Columns, np.ndarray, list]:
+    """``(JSON fields, columns, value columns, text parts)`` of a metadata frame's content
+    (fields not yet checked)."""
     try:
         n = int.from_bytes(data[:4], "little")
         if 4 + n > len(data):
             raise ValueError("its JSON runs past the frame")
         meta = json.loads(data[4 : 4 + n].decode("utf-8"))
+        count = int(meta["columns"])
         lengths = [int(x) for x in meta["text_lengths"]]
     except (ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
         raise FormatError(f"{what}: malformed metadata ({e})") from None
-    if any(x < 0 for x in lengths) or 4 + n + sum(lengths) != len(data):
-        raise FormatError(f"{what}: malformed metadata (text_lengths do not add up to the bytes after the JSON)")
-    parts, pos = [], 4 + n
+    pos = 4 + n
+    if count < 1 or any(x < 0 for x in lengths) or pos + count * _COLUMN.itemsize + sum(lengths) != len(data):
+        raise FormatError(f"{what}: malformed metadata (its columns and text_lengths do not add up to the bytes after the JSON)")
+    rec = np.frombuffer(data, _COLUMN, count=count, offset=pos)
+    pos += count * _COLUMN.itemsize
+    columns = Columns.of(**{k: rec[k].astype(np.int64) for k in ("style", "digits", "least", "lead", "expw", "upper", "scale")})
+    value_columns = np.cumsum(rec["value"].astype(np.int64)) - 1
+    parts = []
     for x in lengths:
         parts.append(data[pos : pos + x])
         pos += x
-    return meta, parts
+    return meta, columns, value_columns, parts
 
 
 def meta_kind(content: bytes) -> str | None:
@@ -76,14 +96,17 @@ class LosslessClip(EncodedClip):
 
     lossless = True
 
-    def __init__(self, name, frames, first_frames, config, meta, raw_bytes, path: str, text: list, sha256: str):
+    def __init__(self, name, frames, first_frames, config, meta, raw_bytes, path: str, text: list, sha256: str,
+                 columns: Columns, value_columns: np.ndarray):
         super().__init__(name, frames, first_frames, config, meta, raw_bytes)
         self.path = path
         self.text = text
         self.sha256 = sha256  # of the source file, hex
+        self.columns = columns
+        self.value_columns = value_columns
 
     def meta_frame(self, meta: dict, level: int) -> bytes:
-        return compress(pack_meta(meta, self.text), level)
+        return compress(pack_meta(meta, self.columns, self.value_columns, self.text), level)
 
 
 class LosslessDecoder(ClipDecoder):
@@ -94,8 +117,8 @@ class LosslessDecoder(ClipDecoder):
 
     def __init__(self, meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip"):
         self.what = what
-        self._dctx = None  # never the dictionary
-        meta, parts = unpack_meta(decompress(meta_frame, f"{what} metadata"), what)
+        self._dctx = dctx
+        meta, self.columns, self.value_columns, parts = unpack_meta(decompress(meta_frame, f"{what} metadata", dctx), what)
         resolve_skeleton(meta, what, skeletons)
         missing = [k for k in REQUIRED if k not in meta]
         if missing or meta.get("kind") != KIND:
@@ -104,13 +127,12 @@ class LosslessDecoder(ClipDecoder):
             self.skeleton = Skeleton.from_dict(meta["skeleton"])
             self.frame_count = int(meta["frame_count"])
             self.starts = np.asarray(meta["chunk_starts"], dtype=np.int64)
-            self.columns = Columns.from_dict(meta["columns"])
-            self.value_columns = np.asarray(meta["value_columns"], dtype=np.int64)
             motion = meta["motion"]
             self.channels = motion["channels"]
             if self.channels == "amc":
-                self.dofs = [tuple(str(d) for d in dof) for dof in motion["dofs"]]
-                self.axes = np.asarray(motion["axes"], dtype=np.float64).reshape(-1, 4)
+                acclaim = meta["skeleton"]["acclaim"]
+                self.dofs = [tuple(str(d) for d in dof) for dof in acclaim["dofs"]]
+                self.axes = np.asarray(acclaim["axes"], dtype=np.float64).reshape(-1, 4)
                 self.degrees = bool(motion["degrees"])
         except (KeyError, TypeError, ValueError) as e:
             raise FormatError(f"{what}: malformed metadata ({e})") from None
@@ -158,7 +180,7 @@ class LosslessDecoder(ClipDecoder):
     def chunk_content(self, c: int, frame: bytes) -> Chunk:
         """Chunk c's integers and exceptions, checked against the metadata."""
         what = f"{self.what}, chunk {c}"
-        out = decode_chunk(frame, self.columns, what)
+        out = decode_chunk(frame, self.columns, what, self._dctx)
         if out.main.shape[0] != self._length(c):
             raise CorruptDataError(f"{what}: {out.main.shape[0]} frames, its metadata says {self._length(c)}")
         return out

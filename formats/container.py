@@ -120,15 +120,14 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     frames = [enc.meta_frame(meta, level)] + frames[1:]
                 stored.append(frames)
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
-            # (lossless clips never use it: SPEC 7)
-            lossy = [i for i, enc in enumerate(clips) if not enc.lossless]
-            use = len(lossy) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
-            trained = train_dictionary([stored[i] for i in lossy], max(levels), always=dictionary is True) if use and lossy else None
+            # (a lossless chunk's zstd frame is the frame its stored bytes hold: SPEC 7)
+            use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
+            shaped = [_zstd_frames(enc, frames) for enc, frames in zip(clips, stored)]
+            trained = train_dictionary([z for z, _ in shaped], max(levels), always=dictionary is True) if use else None
             dictionary_bytes = 0
             if trained is not None:
                 content, recompressed = trained
-                for i, frames in zip(lossy, recompressed):
-                    stored[i] = frames
+                stored = [rebuild(new) for (_, rebuild), new in zip(shaped, recompressed)]
                 frame = compress(content)
                 _write_frame(f, "dictionary", frame)
                 dictionary_bytes = len(frame)
@@ -193,6 +192,17 @@ def read_encoded(archive: "Archive", name: str) -> EncodedClip:
         raise FormatError(f"{where}: the catalog does not say which settings made it; not a partial output")
     return EncodedClip(meta["name"], frames, [int(x) for x in index[:, 3]], config, meta,
                        raw_bytes=dec.frame_count * dec.skeleton.joint_count * 7 * 4)
+
+
+def _zstd_frames(enc, frames):
+    """A clip's frames as plain zstd frames (a lossless chunk's inner one), and the function
+    that puts recompressed ones back in place."""
+    if not enc.lossless:
+        return frames, lambda new: new
+    from ..codec.lossless import join_blob, split_blob
+
+    parts = [split_blob(b) for b in frames[1:]]
+    return [frames[0]] + [z for z, _ in parts], lambda new: [new[0]] + [join_blob(z, low) for z, (_, low) in zip(new[1:], parts)]
 
 
 def _version_of(clips, texts) -> int:

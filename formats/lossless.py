@@ -96,11 +96,20 @@ def _encode(model: lt.TextModel, chunk_frames: int, level: int) -> Stored:
     out = Stored(model.kind, model.frames, model.columns, compress(_pack_text(parts), TEXT_LEVEL), parts)
     if model.columns is None:
         return out
-    for first in range(0, model.frames, chunk_frames):
-        chunk = lt.chunk_of(model, first, min(model.frames, first + chunk_frames))
-        out.chunks.append(coder.encode_chunk(chunk, model.columns, level=level))
+    firsts = chunk_firsts(model.frames, chunk_frames)
+    for first, stop in zip(firsts, firsts[1:] + [model.frames]):
+        out.chunks.append(coder.encode_chunk(lt.chunk_of(model, first, stop), model.columns, level=level))
         out.firsts.append(first)
     return out
+
+
+def chunk_firsts(frames: int, chunk_frames: int) -> list:
+    """First frame of each chunk: every ``chunk_frames``, a last chunk under a quarter of that
+    joining the one before (a chunk's fixed cost is a few hundred bytes)."""
+    firsts = list(range(0, frames, chunk_frames))
+    if len(firsts) > 1 and frames - firsts[-1] < chunk_frames // 4:
+        firsts.pop()
+    return firsts
 
 
 def _restores(stored: Stored, data: bytes) -> bool:
@@ -262,6 +271,7 @@ def _lossless_clip(p, data, stored, kind, stored_path, asf, fps, units, chunk_fr
             raise InvalidParameterError("its frames do not hold one value per channel")
         value_columns = np.arange(stored.columns.count)
         motion = {"channels": "bvh"}
+        skeleton = clip.skeleton.to_dict()
     else:
         value_columns = _amc_value_columns(stored.parts[2:], skel)
         if value_columns is None:
@@ -270,26 +280,26 @@ def _lossless_clip(p, data, stored, kind, stored_path, asf, fps, units, chunk_fr
         for m in _DIRECTIVE.finditer(stored.parts[0]):
             word = m.group(1).upper()
             degrees = False if word == b"RADIANS" else True if word == b"DEGREES" else degrees
-        motion = {"channels": "amc", "dofs": [list(d) for d in skel.dofs], "axes": skel.axes.tolist(), "degrees": degrees}
+        motion = {"channels": "amc", "degrees": degrees}
+        # the ASF's dofs and axes live in the skeleton, which the clips of one ASF share
+        skeleton = dict(clip.skeleton.to_dict(), acclaim={"dofs": [list(d) for d in skel.dofs], "axes": skel.axes.tolist()})
     meta = {
         "kind": KIND,
         "name": clip.name,
         "frame_count": stored.frames,
         "frame_time": clip.frame_time,
         "unit": {"name": clip.unit.name, "metres": clip.unit.metres, "guessed": clip.unit_guessed},
-        "skeleton": clip.skeleton.to_dict(),
+        "skeleton": skeleton,
         "chunk_starts": list(stored.firsts),
         "text": kind,
-        "columns": stored.columns.to_dict(),
         "motion": motion,
-        "value_columns": value_columns.tolist(),
         "source": {"file": p.name, "bytes": len(data)},
     }
     config = {"settings": {"lossless": True, "chunk_frames": chunk_frames, "zstd_level": level}, "writer": WRITER,
               "format_version": LOSSLESS_VERSION}
     enc = LosslessClip(clip.name, [None] + stored.chunks, [0] + list(stored.firsts), config, meta,
                        raw_bytes=stored.frames * clip.joint_count * 28, path=stored_path, text=list(stored.parts),
-                       sha256=hashlib.sha256(data).hexdigest())
+                       sha256=hashlib.sha256(data).hexdigest(), columns=stored.columns, value_columns=value_columns)
     enc.frames[0] = enc.meta_frame(meta, level)
     _check_first_frame(enc, clip)
     return enc
