@@ -3,6 +3,7 @@ library; nothing of mocodec. It proves SPEC.md is enough to read the format."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import zlib
@@ -185,8 +186,19 @@ def decode_collection(folder) -> dict:
     return out
 
 
+def _shared_skeleton(f, ref):
+    """SPEC 4.1."""
+    sds = f["skeletons"][ref]
+    raw = sds[()].tobytes()
+    if zlib.crc32(raw) != int(sds.attrs["crc32"]):
+        raise SpecError("skeleton crc")
+    return _metadata(zstandard.ZstdDecompressor().decompress(raw))["skeleton"]
+
+
 def decode_file(path) -> dict:
-    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}; a folder is a collection (SPEC 9)."""
+    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}; a folder is a collection (SPEC 9).
+    The source files of a version 2 file are restored too (`restore_files`), so that a damaged one
+    fails here as well."""
     import os
 
     if os.path.isdir(path):
@@ -195,7 +207,7 @@ def decode_file(path) -> dict:
     with h5py.File(path, "r") as f:
         if _text(f.attrs["format"]) != "mocodec":
             raise SpecError("format")
-        if int(f.attrs["format_version"]) != 1:
+        if int(f.attrs["format_version"]) not in (1, 2):
             raise SpecError("version")
         dctx = _decompressor(f)
         catalog, index = _catalog(f)
@@ -203,13 +215,14 @@ def decode_file(path) -> dict:
         for entry in catalog["clips"]:
             name = entry["name"]
             rows = index[entry["rows"][0] : entry["rows"][1]]
-            meta = _metadata(_frame(ds, rows, 0, dctx))
+            first = _frame(ds, rows, 0, dctx)
+            n = struct.unpack_from("<I", first, 0)[0]
+            if json.loads(first[4 : 4 + n]).get("kind") == "lossless":  # SPEC 7
+                out[name] = _lossless(f, ds, rows, first, dctx)[0]
+                continue
+            meta = _metadata(first)
             if "skeleton_ref" in meta:  # SPEC 4.1
-                sds = f["skeletons"][meta["skeleton_ref"]]
-                raw = sds[()].tobytes()
-                if zlib.crc32(raw) != int(sds.attrs["crc32"]):
-                    raise SpecError("skeleton crc")
-                meta["skeleton"] = _metadata(zstandard.ZstdDecompressor().decompress(raw))["skeleton"]
+                meta["skeleton"] = _shared_skeleton(f, meta["skeleton_ref"])
             sk = meta["skeleton"]
             J = len(sk["names"])
             T = meta["frame_count"]
@@ -258,4 +271,364 @@ def decode_file(path) -> dict:
                 for i, j in enumerate(tj):
                     tr[a : a + L, j] = n[:, 3 * R + 3 * i : 3 * R + 3 * i + 3] * meta["translation_steps"][i]
             out[name] = (rot, tr)
+    if catalog.get("files"):
+        restore_files(path)
     return out
+
+
+# -- SPEC 7: lossless clips and source files -------------------------------------------------------
+
+_BAD_CHARS = set('/\\:*?"<>|') | {chr(i) for i in range(32)}
+_RESERVED = {"con", "prn", "aux", "nul"} | {f"com{i}" for i in range(10)} | {f"lpt{i}" for i in range(10)}
+
+
+def _check_path(path):
+    """SPEC 7.1: a path a decoder may write."""
+    if not isinstance(path, str) or not path:
+        raise SpecError("path")
+    for part in path.split("/"):
+        if part in ("", ".", "..") or any(ch in _BAD_CHARS for ch in part) or part[-1] in " ." \
+                or part.split(".")[0].lower() in _RESERVED:
+            raise SpecError(f"unsafe path {path!r}")
+
+
+def restore_files(path) -> dict:
+    """SPEC 7.1: {stored path: the file's bytes}, every path and SHA-256 checked."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        dctx = _decompressor(f)
+        catalog, index = _catalog(f)
+        ds = f["frames"]
+        clips = {e["name"]: e for e in catalog["clips"]}
+        taken = set()
+        for e in catalog["clips"]:
+            taken |= set(range(e["rows"][0], e["rows"][1]))
+        for entry in catalog.get("files", []):
+            _check_path(entry["path"])
+            if entry["path"] in out:
+                raise SpecError("path repeated")
+            if "row" in entry:
+                row = entry["row"]
+                if row in taken or not 0 <= row < index.shape[0]:
+                    raise SpecError("file row")
+                taken.add(row)
+                data = _frame(ds, index, row, zstandard.ZstdDecompressor())
+            else:
+                e = clips[entry["clip"]]
+                rows = index[e["rows"][0] : e["rows"][1]]
+                data = _lossless(f, ds, rows, _frame(ds, rows, 0, dctx), dctx)[1]
+            if "sha256" in entry and hashlib.sha256(data).hexdigest() != entry["sha256"]:
+                raise SpecError("sha256")
+            out[entry["path"]] = data
+    return out
+
+
+def _uplanes(buf, pos, count, width=None):
+    """SPEC 7.3: u-planes of ``count`` values (Python ints)."""
+    if width is None:
+        width = buf[pos]
+        pos += 1
+        if width > 8 or (width == 0) != (count == 0):
+            raise SpecError("plane width")
+    if pos + width * count > len(buf):
+        raise SpecError("planes past the end")
+    vals = [0] * count
+    for p in range(width):
+        plane = buf[pos : pos + count]
+        for m in range(count):
+            vals[m] |= plane[m] << (8 * p)
+        pos += count
+    return vals, pos
+
+
+_FINE_WIDTH = (0, 1, 1, 2, 2, 3, 3, 3, 4, 4, 5, 5, 5, 6, 6, 7, 7, 8, 8)
+
+
+def _digits(a):
+    return len(str(a)) if a > 0 else 0
+
+
+def _chunk7(blob, cols, L_want, dctx):
+    """SPEC 7.3: a lossless chunk's integers m, codes and fine values (each [c][t]), and its
+    number and gap exceptions ({index: bytes})."""
+    if len(blob) < 4:
+        raise SpecError("chunk header")
+    n = struct.unpack_from("<I", blob, 0)[0]
+    if 4 + n > len(blob):
+        raise SpecError("chunk frame")
+    buf, low = dctx.decompress(blob[4 : 4 + n]), blob[4 + n :]
+    L, C = struct.unpack_from("<2I", buf, 0)
+    if L != L_want or C != len(cols):
+        raise SpecError("chunk sizes")
+    pos = 8
+    modes = list(buf[pos : pos + C])
+    shifts = list(buf[pos + C : pos + 2 * C])
+    pos += 2 * C
+    order = [md & 3 for md in modes]
+    unwrapped = [bool(md & 4) for md in modes]
+    still = [bool(md & 8) for md in modes]
+    referenced = [bool(md & 16) for md in modes]
+    for c in range(C):
+        if modes[c] > 31 or shifts[c] > 56 or (still[c] and (order[c] or unwrapped[c] or referenced[c] or shifts[c])):
+            raise SpecError("mode")
+    lo = {}
+    for c in range(C):
+        if unwrapped[c]:
+            lo[c] = struct.unpack_from("<q", buf, pos)[0]
+            pos += 8
+    refs = [c for c in range(C) if referenced[c]]
+    ref = {c: struct.unpack_from("<H", buf, pos + 2 * i)[0] for i, c in enumerate(refs)}
+    pos += 2 * len(refs)
+    coef = {c: struct.unpack_from("<h", buf, pos + 2 * i)[0] for i, c in enumerate(refs)}
+    pos += 2 * len(refs)
+    if any(ref[c] >= c for c in refs):
+        raise SpecError("reference")
+    z = [[0] * L for _ in range(C)]
+    vals, pos = _uplanes(buf, pos, sum(still))
+    for c, v in zip([c for c in range(C) if still[c]], vals):
+        z[c][0] = v
+    warm = [min(max(order[c], 1), L) for c in range(C)]
+    vals, pos = _uplanes(buf, pos, sum(warm[c] for c in range(C) if not still[c]))
+    it = iter(vals)
+    for c in range(C):
+        if not still[c]:
+            for t in range(warm[c]):
+                z[c][t] = next(it)
+    high = [(c, t) for c in range(C) if not still[c] for t in range(warm[c], L)]
+    vals, pos = _uplanes(buf, pos, len(high))
+    bit = 0
+    for s in sorted({shifts[c] for c in range(C) if shifts[c] > 0}):
+        for (c, t), h in zip(high, vals):
+            if shifts[c] == s:
+                b = 0
+                for j in range(s):
+                    if bit // 8 >= len(low):
+                        raise SpecError("low bits")
+                    b |= ((low[bit // 8] >> (bit % 8)) & 1) << j
+                    bit += 1
+                z[c][t] = (h << s) | b
+        bit = (bit + 7) // 8 * 8
+    for (c, t), h in zip(high, vals):
+        if shifts[c] == 0:
+            z[c][t] = h
+    if bit // 8 != len(low):
+        raise SpecError("low bits left over")
+    r = [[(v >> 1) ^ -(v & 1) for v in col] for col in z]
+    for c in refs:
+        for t in range(3, L):
+            r[c][t] += (coef[c] * r[ref[c]][t] + 32) // 64
+    m = []
+    for c in range(C):
+        x = list(r[c])
+        for j in range(order[c] - 1, -1, -1):
+            for t in range(j + 1, L):
+                x[t] += x[t - 1]
+        if unwrapped[c]:
+            if not 0 <= cols[c]["scale"] <= 15:
+                raise SpecError("unwrap scale")
+            turn = 360 * 10 ** cols[c]["scale"]
+            x = [lo[c] + (v - lo[c]) % turn for v in x]
+        if still[c]:
+            x = [x[0]] * L
+        m.append(x)
+    stored = [(c, t) for c in range(C) for t in (range(1) if still[c] else range(L))]
+    code = [[0] * L for _ in range(C)]
+    for c, t in stored:
+        if m[c][t] == 0:
+            if pos >= len(buf):
+                raise SpecError("codes")
+            code[c][t] = buf[pos]
+            pos += 1
+    for c in range(C):
+        if still[c]:
+            code[c] = [code[c][0]] * L
+    fine = [[0] * L for _ in range(C)]
+
+    def count(c, t):
+        col = cols[c]
+        if col["style"] != 2:
+            return 0
+        if m[c][t] != 0:
+            return max(0, col["digits"] - _digits(abs(m[c][t])))
+        return col["digits"] if code[c][t] >= 2 else 0
+
+    k_of = {(c, t): count(c, t) for c, t in stored}
+    for k in sorted({k for k in k_of.values() if k > 0}):
+        sel = [ct for ct in stored if k_of[ct] == k]
+        vals, pos = _uplanes(buf, pos, len(sel), _FINE_WIDTH[k])
+        for (c, t), v in zip(sel, vals):
+            if v >= 10**k:
+                raise SpecError("fine digits")
+            fine[c][t] = v
+    for c in range(C):
+        if still[c]:
+            fine[c] = [fine[c][0]] * L
+    exceptions = []
+    for limit in (L * C, L * (C + 1)):
+        K = struct.unpack_from("<I", buf, pos)[0]
+        pos += 4
+        found = {}
+        if K:
+            gaps, pos = _uplanes(buf, pos, K)
+            lengths, pos = _uplanes(buf, pos, K)
+            e = -1
+            for g, ln in zip(gaps, lengths):
+                e += 1 + g
+                if e >= limit or pos + ln > len(buf):
+                    raise SpecError("exception")
+                found[e] = bytes(buf[pos : pos + ln])
+                pos += ln
+        exceptions.append(found)
+    if pos != len(buf):
+        raise SpecError("chunk bytes left over")
+    return m, code, fine, exceptions[0], exceptions[1]
+
+
+def _number7(col, m, code, fine):
+    """SPEC 7.4: (the number's decimal value as (negative, A, q): V = ±A·10^-q, its text)."""
+    style, d, P, S = col["style"], col["digits"], col["digits"], col["scale"]
+    if style in (0, 1):
+        neg = m < 0 or (m == 0 and code % 2 == 1)
+        A, q = abs(m), d
+        if style == 1:
+            z = d - col["least"]
+            while z > 0 and A % 10 == 0 and A:
+                A, q, z = A // 10, q - 1, z - 1
+            if A == 0:
+                q = col["least"]
+        return (neg, abs(m), d), _plain(neg, A, q, col["lead"])
+    if m != 0:
+        g = _digits(abs(m))
+        M = abs(m) * 10 ** (P - g) + fine if g <= P else abs(m) // 10 ** (g - P)
+        e = S + P - g
+        neg = m < 0
+    elif code < 2:
+        return (code == 1, 0, 0), b"-0" if code == 1 else b"0"
+    else:
+        M, e, neg = fine, S + P + code // 2 - 1, code % 2 == 1
+    x = P - 1 - e
+    if x < -4 or x >= P:
+        digits = str(M).rstrip("0") or "0"
+        mant = digits[0] + ("." + digits[1:] if len(digits) > 1 else "")
+        text = ("-" if neg else "") + mant + ("E" if col["upper"] else "e") + ("-" if x < 0 else "+") + str(abs(x)).zfill(col["expw"])
+        return (neg, M, e), text.encode()
+    q, A = e, M
+    while q > 0 and A % 10 == 0:
+        A, q = A // 10, q - 1
+    return (neg, M, e), _plain(neg, A, q, col["lead"])
+
+
+def _plain(neg, A, q, lead):
+    whole, frac = divmod(A, 10**q)
+    head = str(whole) if whole > 0 else ("" if lead == 0 and q > 0 else "0")
+    return (("-" if neg else "") + head + ("." + str(frac).zfill(q) if q > 0 else "")).encode()
+
+
+def _lossless(f, ds, rows, first, dctx):
+    """SPEC 7.2-7.6: a lossless clip's (motion (rotations, translations), source file bytes)."""
+    n = struct.unpack_from("<I", first, 0)[0]
+    meta = json.loads(first[4 : 4 + n])
+    if "skeleton_ref" in meta:
+        meta["skeleton"] = _shared_skeleton(f, meta["skeleton_ref"])
+    C = meta["columns"]
+    lengths = meta["text_lengths"]
+    if len(lengths) != C + 3 or 4 + n + 12 * C + sum(lengths) != len(first):
+        raise SpecError("lossless metadata lengths")
+    cols, delta = [], []
+    for c in range(C):
+        style, digits, least, lead, expw, upper, scale, dv = struct.unpack_from("<6Bhi", first, 4 + n + 12 * c)
+        if style > 2 or digits > 17 or least > digits or expw > 4 or abs(scale) > 400 or (style == 2 and digits < 1):
+            raise SpecError("lossless column")
+        cols.append({"style": style, "digits": digits, "least": least, "lead": lead, "expw": expw, "upper": upper, "scale": scale})
+        delta.append(dv)
+    vcol = [sum(delta[: c + 1]) - 1 for c in range(C)]
+    pos = 4 + n + 12 * C
+    parts = []
+    for ln in lengths:
+        parts.append(first[pos : pos + ln])
+        pos += ln
+    head, tail, gaps = parts[0], parts[1], parts[2:]
+    sk = meta["skeleton"]
+    J, T = len(sk["names"]), meta["frame_count"]
+    channels = meta["motion"]["channels"]
+    if channels == "bvh":
+        layout = [(j, ch) for j in range(J) for ch in sk["channels"][j]]
+    elif channels == "amc":
+        layout = [(j, d) for j in range(J) for d in sk["acclaim"]["dofs"][j]]
+    else:
+        raise SpecError("motion channels")
+    W = len(layout)
+    if sorted(v for v in vcol if v >= 0) != list(range(W)) or any(v < -1 for v in vcol):
+        raise SpecError("value columns")
+    starts = meta["chunk_starts"] + [T]
+    text = [head]
+    values = np.zeros((T, W))
+    for c in range(len(starts) - 1):
+        L = starts[c + 1] - starts[c]
+        m, code, fine, nexc, gexc = _chunk7(_raw(ds, rows, c + 1), cols, L, dctx)
+        for t in range(L):
+            for c2 in range(C + 1):
+                text.append(gexc.get(t * (C + 1) + c2, gaps[c2]))
+                if c2 == C:
+                    break
+                k = t * C + c2
+                (neg, A, q), num = _number7(cols[c2], m[c2][t], code[c2][t], fine[c2][t])
+                if k in nexc:
+                    num = nexc[k]
+                    v = float(num)
+                else:
+                    v = -float(f"{A}e{-q}") if neg else float(f"{A}e{-q}")
+                text.append(num)
+                if vcol[c2] >= 0:
+                    values[starts[c] + t, vcol[c2]] = v
+    text.append(tail)
+    return _motion7(meta, sk, layout, values), b"".join(text)
+
+
+def _raw(ds, rows, row):
+    """SPEC 3 steps 1-2: a frame's stored bytes, checked (a lossless chunk is not one zstd frame)."""
+    off, length, crc, _ = (int(v) for v in rows[row])
+    if off + length > ds.shape[0]:
+        raise SpecError("truncated")
+    raw = ds[off : off + length].tobytes()
+    if zlib.crc32(raw) != crc:
+        raise SpecError("crc")
+    return raw
+
+
+def _axis_quat(axis, theta):
+    q = np.zeros(theta.shape + (4,))
+    q[..., "xyz".index(axis)] = np.sin(theta / 2)
+    q[..., 3] = np.cos(theta / 2)
+    return q
+
+
+def _motion7(meta, sk, layout, values):
+    """SPEC 7.6: rotations (T, J, 4) and translations (T, J, 3) from channel values (T, W)."""
+    T = values.shape[0]
+    J = len(sk["names"])
+    offsets = np.asarray(sk["offsets"], dtype=np.float64).reshape(J, 3)
+    rot = np.zeros((T, J, 4))
+    rot[..., 3] = 1.0
+    tr = np.broadcast_to(offsets, (T, J, 3)).copy()
+    amc = meta["motion"]["channels"] == "amc"
+    degrees = meta["motion"].get("degrees", True) if amc else True
+    for j in range(J):
+        q = None
+        for w, (jj, ch) in enumerate(layout):
+            if jj != j:
+                continue
+            axis = ch[1] if amc else ch[0].lower()
+            if (amc and ch[0] == "t") or (not amc and ch.endswith("position")):
+                tr[:, j, "xyz".index(axis)] = values[:, w]
+                continue
+            theta = values[:, w] * (np.pi / 180.0) if degrees else values[:, w]
+            r = _axis_quat(axis, theta)
+            q = r if q is None else (_hamilton(r, q) if amc else _hamilton(q, r))
+        if q is not None:
+            if amc:
+                a = np.asarray(sk["acclaim"]["axes"][j], dtype=np.float64)
+                ai = a * np.array([-1.0, -1.0, -1.0, 1.0])
+                q = _hamilton(_hamilton(np.broadcast_to(a, q.shape), q), np.broadcast_to(ai, q.shape))
+            rot[:, j] = q
+    return rot, tr

@@ -56,6 +56,8 @@ def test_valid_vector_meets_its_bound_against_its_source(path):
     with Archive(path) as a:
         for name in a.names:
             info = a.info(name)
+            if info.get("kind") == "lossless":  # exact: test_lossless_vector_restores_its_sources
+                continue
             src = read_bvh(VECTORS / "valid" / f"{'run30' if 'run' in name else 'walk20'}.bvh", units=info["unit"]["name"])
             if info["frame_count"] == 15:  # the shared-skeleton vector splits run30 in two halves
                 src = src.frames(15, 30) if "second" in name else src.frames(0, 15)
@@ -74,11 +76,36 @@ def test_invalid_vector_is_rejected(name):
         with Archive(VECTORS / "invalid" / name) as a:
             for n in a.names:
                 a.decode(n)
+            for f in a.files:
+                a.read_file(f)
     with pytest.raises(spec_decoder.SpecError if name != "truncated.mch5" and name != "not_hdf5.mch5" else OSError):
         try:
             spec_decoder.decode_file(VECTORS / "invalid" / name)
         except (KeyError, ValueError, TypeError) as e:  # the minimal decoder's own way of failing
             raise spec_decoder.SpecError(str(e)) from None
+
+
+LOSSLESS = sorted((VECTORS / "valid").glob("lossless_*.mch5"))
+
+
+@pytest.mark.parametrize("path", LOSSLESS, ids=[p.name for p in LOSSLESS])
+def test_lossless_vector_restores_its_sources(path):
+    """Byte for byte, with the library and with the decoder written from SPEC.md; its clips'
+    motion is what the readers give for the source files."""
+    from mocodec.formats.load import load_clip
+
+    assert LOSSLESS
+    with Archive(path) as a:
+        assert a.files
+        ours = {f: a.read_file(f) for f in a.files}
+        clips = {n: a.decode(n) for n in a.names}
+    theirs = spec_decoder.restore_files(path)
+    for f, data in ours.items():
+        assert data == (VECTORS / "valid" / f).read_bytes() == theirs[f]
+    for name, clip in clips.items():
+        ref = load_clip(VECTORS / "valid" / f"{name}{'.bvh' if (VECTORS / 'valid' / f'{name}.bvh').exists() else '.amc'}")
+        np.testing.assert_array_equal(clip.rotations, ref.rotations)
+        np.testing.assert_array_equal(clip.translations, ref.translations)
 
 
 def test_format_version_is_what_the_spec_says():
@@ -87,7 +114,7 @@ def test_format_version_is_what_the_spec_says():
     assert f"| {FORMAT_VERSION} |" in text
 
 
-@pytest.mark.parametrize("name", ["run30_default.mch5", "archive_dictionary.mch5"])
+@pytest.mark.parametrize("name", ["run30_default.mch5", "archive_dictionary.mch5", "lossless_bvh.mch5"])
 def test_a_flipped_byte_is_reported_never_decoded_into_other_motion(name, tmp_path):
     src = VECTORS / "valid" / name
     data, exp = src.read_bytes(), expected(src)
@@ -100,9 +127,12 @@ def test_a_flipped_byte_is_reported_never_decoded_into_other_motion(name, tmp_pa
         try:
             with Archive(path) as a:
                 decoded = {n: a.decode(n) for n in a.names}
+                files = {f: a.read_file(f) for f in a.files}
         except errors.FormatError:  # CorruptDataError among them: a clear error, nothing decoded
             outcomes["rejected"] += 1
             continue
+        for f, got in files.items():
+            assert got == (VECTORS / "valid" / f).read_bytes()
         assert sorted(decoded) == sorted({k.split("/")[0] for k in exp.files})
         for n, clip in decoded.items():
             np.testing.assert_array_equal(clip.rotations, exp[f"{n}/rotations"])

@@ -3,7 +3,9 @@
 Run this only when the format changes, in the same commit as SPEC.md and FORMAT_VERSION: the
 tests decode the committed files on every run, so last month's files keep decoding.
 ``python tests/vectors/make_vectors.py collections`` writes only the collection vectors (SPEC 9)
-and their manifest entries, leaving every other file as committed.
+and their manifest entries, leaving every other file as committed. To add the vectors of a new
+version and keep the committed ones (they prove old files still decode), write them elsewhere
+(``--out DIR``) and copy the new ones in.
 Sources are CMU clips (free to redistribute): the bundled example and CMU 131_01 (cgspeed BVH).
 """
 
@@ -20,15 +22,20 @@ import h5py
 import numpy as np
 import zstandard
 
+from mocodec.codec import lossless as coder
 from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.formats.bvh import read_bvh, write_bvh
 from mocodec.formats.collection import Shard, index_bytes, write_index
 from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
+from mocodec.formats.lossless import TextFile, encode_source
 
 HERE = Path(__file__).resolve().parent
-VALID, INVALID = HERE / "valid", HERE / "invalid"
+# --out DIR writes the vectors there instead (to add new vectors and keep the committed ones)
+OUT = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else HERE
+VALID, INVALID = OUT / "valid", OUT / "invalid"
 EXAMPLE = HERE.parents[1] / "tools" / "examples" / "09_06-run.amc"
+EXAMPLE_ASF = HERE.parents[1] / "tools" / "examples" / "09-run.asf"
 DATA = HERE.parents[2] / "shared" / "data"
 
 
@@ -54,6 +61,26 @@ def valid(name, clips_settings, dictionary=None):
     write_archive(out, encoded, dictionary=dictionary)
     save_expected(out, name)
     return out
+
+
+def lossless(name, sources):
+    """A lossless vector: the sources as lossless clips or text files, and the motion expected."""
+    encoded = [encode_source(p, n, chunk_frames=16) for p, n in sources]
+    assert all(isinstance(e, TextFile) == (str(p).endswith(".asf")) for e, (p, _) in zip(encoded, sources))
+    out = VALID / f"{name}.mch5"
+    write_archive(out, [e for e in encoded if not isinstance(e, TextFile)], texts=[e for e in encoded if isinstance(e, TextFile)])
+    expected = {}
+    with Archive(out) as a:
+        for n in a.names:
+            d = a.decode(n)
+            expected[f"{n}/rotations"] = d.rotations
+            expected[f"{n}/translations"] = d.translations
+        for p, n in sources:
+            assert a.read_file(n) == Path(p).read_bytes()
+    np.savez_compressed(VALID / f"{name}.expected.npz", **expected)
+    return out
+
+
 
 
 def collections(run, walk, manifest):
@@ -123,6 +150,8 @@ def collections(run, walk, manifest):
 
 
 def main(args=()):
+    VALID.mkdir(parents=True, exist_ok=True)
+    INVALID.mkdir(parents=True, exist_ok=True)
     run = source(load_clip(EXAMPLE), 30, VALID / "run30.bvh")
     walk = source(read_bvh(DATA / "cmu_bvh/131_01.bvh"), 20, VALID / "walk20.bvh")
     if "collections" in args:
@@ -144,6 +173,24 @@ def main(args=()):
     with h5py.File(with_dict, "r") as f:
         assert "dictionary" in f, "the dictionary vector has no dictionary"
 
+    # lossless: a BVH (CMU 131_01's first 40 frames, CRLF header, FIXED and STRIP columns, one
+    # number and one gap that do not fit them) and an AMC (the example's first 30 frames, GENERAL
+    # columns) with its ASF, in 16-frame chunks
+    lines = (DATA / "cmu_bvh/131_01.bvh").read_bytes().split(b"\n")
+    motion = next(i for i, x in enumerate(lines) if x.strip() == b"MOTION")
+    frames = lines[motion + 3 : motion + 43]
+    toks = frames[7].split(b" ")
+    toks[2] += b"0"  # five decimals in a column of four
+    frames[7] = b"  ".join(toks[:2]) + b" " + b" ".join(toks[2:])  # and two spaces for one
+    head = b"\n".join(lines[: motion + 1]) + b"\nFrames: 40\r\n" + lines[motion + 2] + b"\n"
+    (VALID / "lossless_walk.bvh").write_bytes(head + b"\n".join(frames) + b"\n")
+    amc = EXAMPLE.read_bytes()
+    cut = amc.index(b"\n31\n") + 1 if b"\n31\n" in amc else amc.index(b"\n31\r\n") + 1
+    (VALID / "lossless_run.amc").write_bytes(amc[:cut])
+    shutil.copy(EXAMPLE_ASF, VALID / "lossless_run.asf")
+    lossless_bvh = lossless("lossless_bvh", [(VALID / "lossless_walk.bvh", "lossless_walk.bvh")])
+    lossless("lossless_amc", [(VALID / "lossless_run.amc", "lossless_run.amc"), (VALID / "lossless_run.asf", "lossless_run.asf")])
+
     manifest = {}
 
     def bad(name, error, match, make):
@@ -163,7 +210,7 @@ def main(args=()):
     bad("truncated.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(data[: len(data) // 2]))
     bad("not_hdf5.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(b"HIERARCHY\nROOT x\n"))
     bad("bad_format_name.mch5", "FormatError", "format attribute", copy_then(lambda f: f.attrs.modify("format", np.bytes_(b"mocodex"))))
-    bad("future_version.mch5", "UnsupportedVersionError", "format version 2", copy_then(lambda f: f.attrs.modify("format_version", np.int64(2))))
+    bad("future_version.mch5", "UnsupportedVersionError", "format version 3", copy_then(lambda f: f.attrs.modify("format_version", np.int64(3))))
     bad("missing_catalog.mch5", "FormatError", "has no catalog attribute", copy_then(lambda f: f["frames"].attrs.__delitem__("catalog")))
     bad("missing_frames.mch5", "FormatError", "missing the /frames dataset", copy_then(lambda f: f.__delitem__("frames")))
 
@@ -239,6 +286,70 @@ def main(args=()):
 
     bad("corrupted_dictionary.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_dictionary, with_dict))
     bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", copy_then(lambda f: f.__delitem__("skeletons"), shared))
+
+    # lossless: a chunk, its zstd content, its low bits, its exceptions, the metadata, the files
+    def replace_row(f, row, content: bytes):
+        """Row ``row`` of /frames replaced by ``content``, the index (offsets, length, CRC) kept true."""
+        catalog, index = read_catalog(f)
+        frames = f["frames"][()].tobytes()
+        off, length = int(index[row, 0]), int(index[row, 1])
+        put(f, "frames", frames[:off] + content + frames[off + length :])
+        index[row, 1:3] = len(content), zlib.crc32(content)
+        index[row + 1 :, 0] = (index[row + 1 :, 0].astype(np.int64) + len(content) - length).astype(np.uint64)
+        put_catalog(f, catalog, index)
+
+    def stored_row(f, row):
+        _, index = read_catalog(f)
+        return f["frames"][int(index[row, 0]) : int(index[row, 0] + index[row, 1])].tobytes()
+
+    def cut_content(f):
+        frame, low = coder.split_blob(stored_row(f, 2))
+        content = zstandard.ZstdDecompressor().decompress(frame)
+        replace_row(f, 2, coder.join_blob(zstandard.ZstdCompressor().compress(content[:-9]), low))
+
+    def cut_low_bits(f):
+        frame, low = coder.split_blob(stored_row(f, 2))
+        replace_row(f, 2, coder.join_blob(frame, low[:-1]))
+
+    def exception_past_the_chunk(f):
+        with Archive(lossless_bvh) as a:
+            dec = a.decoder(a.names[0])
+        chunk = dec.chunk_content(1, stored_row(f, 2))
+        chunk.tok_idx = np.array([chunk.main.size + 3])
+        chunk.tok_raw = [b"1.0"]
+        replace_row(f, 2, coder.encode_chunk(chunk, dec.columns))
+
+    def bad_text_lengths(f):
+        content = zstandard.ZstdDecompressor().decompress(stored_row(f, 0))
+        n = int.from_bytes(content[:4], "little")
+        meta = json.loads(content[4 : 4 + n])
+        meta["text_lengths"][0] += 1
+        text = json.dumps(meta).encode()
+        replace_row(f, 0, zstandard.ZstdCompressor().compress(len(text).to_bytes(4, "little") + text + content[4 + n :]))
+
+    def edit_files(fn):
+        def edit(f):
+            catalog, index = read_catalog(f)
+            fn(catalog["files"])
+            put_catalog(f, catalog, index)
+        return edit
+
+    def flip_chunk(f):
+        _, index = read_catalog(f)
+        ds = f["frames"]
+        pos = int(index[2, 0] + index[2, 1] - 3)  # in the low bits
+        ds[pos] = ds[pos] ^ 0x24
+
+    bad("lossless_corrupted_chunk.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_chunk, lossless_bvh))
+    bad("lossless_chunk_cut_short.mch5", "CorruptDataError", "shorter than its content says", copy_then(cut_content, lossless_bvh))
+    bad("lossless_low_bits_cut_short.mch5", "CorruptDataError", "shorter than its low bits", copy_then(cut_low_bits, lossless_bvh))
+    bad("lossless_exception_past_chunk.mch5", "CorruptDataError", "exception index out of range",
+        copy_then(exception_past_the_chunk, lossless_bvh))
+    bad("lossless_bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_text_lengths, lossless_bvh))
+    bad("lossless_unsafe_path.mch5", "FormatError", "not a safe relative path",
+        copy_then(edit_files(lambda files: files[0].update(path="../escape.bvh")), lossless_bvh))
+    bad("lossless_wrong_sha256.mch5", "CorruptDataError", "sha256 mismatch",
+        copy_then(edit_files(lambda files: files[0].update(sha256="0" * 64)), lossless_bvh))
     collections(run, walk, manifest)
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
