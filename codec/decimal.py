@@ -146,18 +146,20 @@ def general_from_parts(main, code, fine, precision, scale):
 
 
 def values(main: np.ndarray, code: np.ndarray, fine: np.ndarray, cols: Columns) -> np.ndarray:
-    """``(L, C)`` float64 channel values, as ``float()`` of each number's text gives them.
-
-    Exact (correctly rounded) when the decimals are within 0..22 and the digits within 2^53,
-    which covers every value a 6-to-9-digit style writes; otherwise within a unit in the last
-    place (callers that need the exact float of an outlier parse its text).
-    """
+    """``(L, C)`` float64 channel values: each number's decimal value correctly rounded to
+    binary64, as ``float()`` of its text gives it (``-0.0`` for a minus zero)."""
     gen = cols.style[None, :] == GENERAL
     neg, mant, dec = general_from_parts(main, code, fine, cols.digits[None, :], cols.scale[None, :])
     fixed_dec = np.broadcast_to(cols.scale[None, :], main.shape)
-    m = np.where(gen, mant, np.abs(main)).astype(np.float64)
+    m = np.where(gen, mant, np.abs(main))
     d = np.where(gen, dec, fixed_dec)
     neg = np.where(gen, neg, (main < 0) | ((main == 0) & (code & 1).astype(bool)))
     p = _POW10F[np.clip(np.abs(d), 0, 308)]
-    v = np.where(d >= 0, m / p, m * p)
+    mf = m.astype(np.float64)
+    v = np.where(d >= 0, mf / p, mf * p)  # one correctly rounded operation on exact operands
+    # where an operand is not exact in binary64, the decimal string is converted instead
+    odd = (m >= 2**53) | (np.abs(d) > 22) | ((d < 0) & (mf * p >= 2**53))
+    if odd.any():
+        for i in zip(*np.nonzero(odd)):
+            v[i] = float(f"{int(m[i])}e{-int(d[i])}")
     return np.where(neg, -v, v)

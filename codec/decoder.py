@@ -27,7 +27,7 @@ from .skeleton import Skeleton
 from .streams import join
 from .units import Unit
 
-__all__ = ["ClipDecoder", "open_decoder", "read_meta", "read_skeleton", "resolve_skeleton", "basis_matrix"]
+__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "resolve_skeleton", "basis_matrix"]
 
 # chunk frames: a list indexed by chunk number, or a function of the chunk number
 Chunks = Sequence[bytes] | Callable[[int], bytes]
@@ -61,19 +61,6 @@ def resolve_skeleton(meta: dict, what: str, skeletons=None) -> None:
         if found is None:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
         meta["skeleton"] = found if isinstance(found, dict) else read_skeleton(found, f"{what}: skeleton {ref!r}")
-
-
-def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip") -> "ClipDecoder":
-    """The decoder a clip's metadata frame calls for: a `ClipDecoder`, or for a lossless clip
-    (SPEC 7) a `lossless_clip.LosslessDecoder`; same arguments as `ClipDecoder`."""
-    from . import lossless_clip
-
-    kind = lossless_clip.meta_kind(decompress(meta_frame, f"{what} metadata", dctx))
-    if kind == lossless_clip.KIND:
-        return lossless_clip.LosslessDecoder(meta_frame, skeletons, dctx, what)
-    if kind is not None:
-        raise FormatError(f"{what}: unknown clip kind {kind!r} (written by a newer mocodec?)")
-    return ClipDecoder(meta_frame, skeletons, dctx, what)
 
 
 def read_skeleton(frame: bytes, where: str) -> dict:

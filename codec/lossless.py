@@ -444,8 +444,6 @@ def unpack_chunk(data: bytes, cols: Columns, low: bytes = b"") -> Chunk:
         raise CorruptDataError("lossless chunk has bytes past its low bits")
     resid = _unzigzag(zz.T.reshape(-1)).reshape(L, C)
     if nref:
-        if L < 16:
-            raise CorruptDataError("lossless chunk has references in a chunk too short for them")
         resid = _cross(resid, ref, coef, 1)
     x = np.empty((L, C), np.int64)
     for k in np.unique(orders):

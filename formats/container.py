@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from ..codec.clip import Clip
-from ..codec.decoder import ClipDecoder, open_decoder, read_skeleton
+from ..codec.clips import open_decoder
+from ..codec.decoder import ClipDecoder, read_skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
