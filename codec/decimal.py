@@ -123,9 +123,13 @@ def general_parts(neg: np.ndarray, mant: np.ndarray, decimals: np.ndarray, preci
 
 def fine_digits(main: np.ndarray, code: np.ndarray, cols: Columns) -> np.ndarray:
     """``(L, C)`` how many fine digits each value has (0 outside GENERAL columns)."""
-    p = cols.digits[None, :]
-    n = np.where(main != 0, p - digit_count(np.abs(main)), np.where(code >= 2, p, 0))
-    return np.where(cols.style[None, :] == GENERAL, np.maximum(n, 0), 0)
+    out = np.zeros(main.shape, np.int64)
+    gc = np.flatnonzero(cols.style == GENERAL)
+    if gc.size:
+        m, p = main[:, gc], cols.digits[gc][None, :]
+        n = np.where(m != 0, p - digit_count(np.abs(m)), np.where(code[:, gc] >= 2, p, 0))
+        out[:, gc] = np.maximum(n, 0)
+    return out
 
 
 def general_from_parts(main, code, fine, precision, scale):
@@ -158,7 +162,7 @@ def values(main: np.ndarray, code: np.ndarray, fine: np.ndarray, cols: Columns) 
     mf = m.astype(np.float64)
     v = np.where(d >= 0, mf / p, mf * p)  # one correctly rounded operation on exact operands
     # where an operand is not exact in binary64, the decimal string is converted instead
-    odd = (m >= 2**53) | (np.abs(d) > 22) | ((d < 0) & (mf * p >= 2**53))
+    odd = (m != 0) & ((m >= 2**53) | (np.abs(d) > 22) | ((d < 0) & (mf * p >= 2**53)))
     if odd.any():
         for i in zip(*np.nonzero(odd)):
             v[i] = float(f"{int(m[i])}e{-int(d[i])}")

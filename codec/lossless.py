@@ -286,13 +286,17 @@ def _shifts(zz: np.ndarray, moving: np.ndarray) -> np.ndarray:
 
 def _pack_bits(v: np.ndarray, s: int) -> bytes:
     """``s`` low bits of each value, least significant first, value after value."""
-    bits = ((v[:, None] >> np.arange(s, dtype=np.uint64)) & np.uint64(1)).astype(np.uint8)
+    v = np.ascontiguousarray(v, dtype="<u8")
+    bits = np.unpackbits(v.view(np.uint8).reshape(-1, 8), axis=1, count=s, bitorder="little")
     return np.packbits(bits.reshape(-1), bitorder="little").tobytes()
 
 
 def _unpack_bits(data: bytes, n: int, s: int) -> np.ndarray:
     bits = np.unpackbits(np.frombuffer(data, np.uint8), count=n * s, bitorder="little").reshape(n, s)
-    return (bits.astype(np.uint64) << np.arange(s, dtype=np.uint64)).sum(axis=1, dtype=np.uint64)
+    packed = np.packbits(bits, axis=1, bitorder="little")  # (n, ceil(s / 8)) bytes, low first
+    wide = np.zeros((n, 8), np.uint8)
+    wide[:, : packed.shape[1]] = packed
+    return wide.view("<u8").reshape(-1)
 
 
 def _low_bytes(n: int, s: int) -> int:

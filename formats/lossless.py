@@ -13,6 +13,7 @@ file: restored exactly, not decoded as motion.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..codec import lossless as coder
 from ..codec.channels import amc_columns, amc_motion, bvh_motion
-from ..codec.decimal import Columns
+from ..codec.decimal import Columns, values
 from ..codec.encoder import WRITER
 from ..codec.errors import CorruptDataError, InvalidParameterError, MocodecError
 from ..codec.layout import compress, decompress
@@ -175,9 +176,17 @@ def _first_frame_view(data: bytes, head: bytes, kind: str) -> bytes:
     return data[: len(data) if nxt is None else nxt.start()]
 
 
+@functools.lru_cache(maxsize=32)
+def _asf(path: str, mtime_ns: int, size: int):
+    """An ASF read once for all the AMCs that share it (the key changes when the file does)."""
+    from .acclaim import read_asf
+
+    return read_asf(path)
+
+
 def _reader_view(path: Path, view: bytes, kind: str, asf, fps, units):
-    """The reader's clip of ``view`` (written beside nothing: a temporary file)."""
-    from .acclaim import read_amc, read_asf
+    """The reader's clip of ``view`` (written to a temporary file: the readers read files)."""
+    from .acclaim import read_amc
     from .bvh import read_bvh
 
     with tempfile.TemporaryDirectory(prefix="mocodec-lossless-") as d:
@@ -185,7 +194,8 @@ def _reader_view(path: Path, view: bytes, kind: str, asf, fps, units):
         tmp.write_bytes(view)
         if kind == "bvh":
             return read_bvh(tmp, units=units), None
-        skel = read_asf(asf)
+        st = os.stat(asf)
+        skel = _asf(os.path.realpath(asf), st.st_mtime_ns, st.st_size)
         return read_amc(tmp, asf=skel, fps=fps), skel
 
 
@@ -301,16 +311,23 @@ def _lossless_clip(p, data, stored, kind, stored_path, asf, fps, units, chunk_fr
                        raw_bytes=stored.frames * clip.joint_count * 28, path=stored_path, text=list(stored.parts),
                        sha256=hashlib.sha256(data).hexdigest(), columns=stored.columns, value_columns=value_columns)
     enc.frames[0] = enc.meta_frame(meta, level)
-    _check_first_frame(enc, clip)
+    _check_first_frame(enc, model, clip)
     return enc
 
 
-def _check_first_frame(enc: LosslessClip, clip) -> None:
-    """The clip's first frame must decode to the reader's: the columns map onto the channels."""
+def _check_first_frame(enc: LosslessClip, model: lt.TextModel, clip) -> None:
+    """The clip's first frame must decode to the reader's: the columns map onto the channels.
+    (The chunks give back the model's integers: `store` restored the file from them.)"""
     from ..codec.lossless_clip import LosslessDecoder
 
     dec = LosslessDecoder(enc.frames[0], what=f"{enc.path} (encoder check)")
-    v = dec.values(0, enc.frames[1])[:1]
+    v = np.empty((1, dec.width))
+    first = values(model.main[:1], model.code[:1], model.fine[:1], dec.columns)
+    flat = first.reshape(-1)
+    for k, raw in zip(model.tok_idx[model.tok_idx < dec.columns.count].tolist(), model.tok_raw):
+        flat[k] = float(raw)
+    keep = dec.value_columns >= 0
+    v[:, dec.value_columns[keep]] = first[:, keep]
     if dec.channels == "bvh":
         rot, tr, _ = bvh_motion(dec.skeleton, v)
     else:
