@@ -516,16 +516,21 @@ def _render_cells(main, code, fine, cols: Columns, gaps: list, tok_idx, tok_raw,
     if wf > 15:
         return None
     lead = np.broadcast_to(cols.lead[None, :], (L, C)).reshape(-1)
-    # decimals: left-aligned in wf cells, trailing zeros dropped down to `least`
-    scaled = fr * _P10F[wf - digits] if wf else fr
+    # decimals: left-aligned in wf cells, trailing zeros dropped down to `least`; digits come
+    # right to left by integer division by 10 (libdivide: faster than binary64 division)
+    small = np.int32 if wf <= 9 else np.int64
+    q = (fr * _P10F[wf - digits]).astype(small) if wf else fr.astype(small)
     fd = np.empty((wf, N), np.uint8)  # built column by column (contiguous), transposed at the end
-    last = np.zeros(N, np.int64)
-    for j in range(wf):
-        q = np.floor(scaled / _P10F[wf - 1 - j])
-        fd[j] = q - 10.0 * np.floor(q / 10.0)
-        last[fd[j] != 0] = j + 1
-    nf = np.minimum(np.maximum(last, least), digits)
-    intd = np.where(ip > 0, digit_count(ip.astype(np.int64)), np.where(nf > 0, lead, 1))
+    tz = np.zeros(N, small)
+    for j in range(wf - 1, -1, -1):
+        nq = q // 10
+        d = q - nq * 10
+        fd[j] = d
+        tz += (tz == wf - 1 - j) & (d == 0)
+        q = nq
+    nf = np.minimum(np.maximum(wf - tz, least), digits)
+    ipi = ip.astype(np.int64)
+    intd = np.where(ipi > 0, digit_count(ipi), np.where(nf > 0, lead, 1))
     intd = np.where(expo, 1, intd)
     wi = int((intd + neg).max())
     has_e = bool(expo.any())
@@ -538,11 +543,11 @@ def _render_cells(main, code, fine, cols: Columns, gaps: list, tok_idx, tok_raw,
     W = wi + 1 + wf + we + wg
     grid = np.zeros((W, N), np.uint8)
     # integer part, right-aligned before the point, and the sign
-    q = ip
+    q = ipi.astype(np.int32) if wi <= 9 else ipi
     sign = np.where(neg, 45, 0).astype(np.uint8)
     for k in range(wi):
-        nxt = np.floor(q / 10.0)
-        digit = (q - 10.0 * nxt).astype(np.uint8) + 48
+        nxt = q // 10
+        digit = (q - nxt * 10).astype(np.uint8) + 48
         grid[wi - 1 - k] = np.where(k < intd, digit, np.where(k == intd, sign, 0))
         q = nxt
     grid[wi] = np.where(nf > 0, 46, 0)
