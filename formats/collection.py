@@ -247,6 +247,7 @@ class Collection:
         self._frames = {n: t for s in self.shards for n, t in zip(s.clips, s.frames)}
         self.names = [n for s in self.shards for n in s.clips]
         self._open: OrderedDict = OrderedDict()
+        self._files: dict | None = None  # stored source file -> shard (SPEC 10.1), found when first asked
 
     def __enter__(self):
         return self
@@ -310,6 +311,31 @@ class Collection:
 
     def info(self, name: str) -> dict:
         return self._arc(name).info(name) | {"shard": self.shard_of(name).file}
+
+    @property
+    def files(self) -> list[str]:
+        """Every stored source file (SPEC 10.1), shard by shard (opens each shard); a path is
+        unique over the collection (FormatError when two shards store it)."""
+        return list(self._file_shards())
+
+    def _file_shards(self) -> dict:
+        if self._files is None:
+            where: dict = {}
+            for i in range(len(self.shards)):
+                for f in self.archive(i).files:
+                    if f in where:
+                        raise FormatError(f"{self.path}: file {f!r} is stored in two shards "
+                                          f"({self.shards[where[f]].file} and {self.shards[i].file})")
+                    where[f] = i
+            self._files = where
+        return self._files
+
+    def read_file(self, path: str) -> bytes:
+        """A stored source file's bytes, exactly, from the shard that holds it (`Archive.read_file`)."""
+        i = self._file_shards().get(path)
+        if i is None:
+            raise InvalidParameterError(f"{self.path}: no stored file {path!r}")
+        return self.archive(i).read_file(path)
 
     def shared_bytes(self) -> dict:
         """Stored bytes the clips share, over every shard (opens each)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import zlib
 from pathlib import Path
 
@@ -24,6 +25,22 @@ from mocodec.formats.load import load_clip
 from mocodec.tools.cli import main
 
 SOURCES = sorted(p for p in DATA.rglob("*") if p.suffix.lower() in (".bvh", ".amc", ".asf")) if DATA.exists() else []
+# Every dev file restores byte for byte: by default a sample (the two smallest and the largest
+# BVH/AMC of each set, and its smallest ASF); all of them with MOCODEC_FULL_DATA=1, and under
+# CI=true (about 25 s of CPU: it fits CI's budget). `-m full_data` selects the rest alone.
+FULL_DATA = os.environ.get("MOCODEC_FULL_DATA") == "1" or os.environ.get("CI") == "true"
+
+
+def _sample(paths: list) -> set:
+    out = set()
+    for top in {p.relative_to(DATA).parts[0] for p in paths}:
+        mine = sorted((p for p in paths if p.relative_to(DATA).parts[0] == top), key=lambda p: (p.stat().st_size, p))
+        clips = [p for p in mine if p.suffix.lower() != ".asf"]
+        out.update(clips[:2] + clips[-1:] + [p for p in mine if p.suffix.lower() == ".asf"][:1])
+    return out
+
+
+SAMPLE = _sample(SOURCES)
 
 
 def sha(data: bytes) -> str:
@@ -40,7 +57,9 @@ def roundtrip(data: bytes, kind: str, chunk_frames: int = 256) -> lf.Stored:
 
 
 @pytest.mark.skipif(not SOURCES, reason=f"no dev data at {DATA}")
-@pytest.mark.parametrize("path", SOURCES, ids=[str(p.relative_to(DATA)) for p in SOURCES])
+@pytest.mark.parametrize("path", [p if p in SAMPLE else pytest.param(p, marks=[pytest.mark.full_data, pytest.mark.skipif(
+    not FULL_DATA, reason="the rest of the dev files: MOCODEC_FULL_DATA=1 (CI runs them)")]) for p in SOURCES],
+    ids=[str(p.relative_to(DATA)) for p in SOURCES])
 def test_every_dev_file_restores_byte_for_byte(path):
     data = path.read_bytes()
     stored = roundtrip(data, lt.kind_of(path.name))
@@ -80,6 +99,56 @@ def test_archive_restores_a_set_and_its_clips_decode_as_the_readers_read_them(tm
         assert a.info("131_01")["kind"] == "lossless"
         # the skeleton of the AMCs sharing an ASF is stored once, and each ASF once
         assert sum(f.endswith(".asf") for f in a.files) == 4
+
+
+@pytest.mark.skipif(not SOURCES, reason=f"no dev data at {DATA}")
+def test_jobs_do_not_change_the_file(tmp_path):
+    folder = DATA / "cmu_asfamc" / "usc_csci520_starter"
+    one, two = tmp_path / "one.mch5", tmp_path / "two.mch5"
+    assert main(["encode", str(folder), str(one), "--lossless", "--jobs", "1"]) == 0
+    assert main(["encode", str(folder), str(two), "--lossless", "--jobs", "2"]) == 0
+    assert one.read_bytes() == two.read_bytes()
+
+
+@pytest.mark.skipif(not SOURCES, reason=f"no dev data at {DATA}")
+def test_a_lossless_collection_grows_decodes_and_restores(tmp_path, capsys):
+    amc = DATA / "cmu_asfamc" / "usc_csci520_starter"
+    bvh = tmp_path / "bvh"
+    bvh.mkdir()
+    for name in ("131_01.bvh", "131_02.bvh"):
+        (bvh / name).write_bytes((DATA / "cmu_bvh" / name).read_bytes())
+    coll = tmp_path / "coll"
+    assert main(["encode", str(amc), "--lossless", "--into", str(coll), "--shard-clips", "3"]) == 0
+    assert main(["encode", str(bvh), "--lossless", "--into", str(coll)]) == 0
+    with Archive(coll) as a:
+        assert [s.file for s in a.shards] == [f"shard-{i:06d}.mch5" for i in range(4)]  # 8 files by 3, then 2
+        assert len(a.files) == 10 and sum(f.endswith(".asf") for f in a.files) == 4
+        ref = load_clip(bvh / "131_02.bvh")
+        clip = a.decode("131_02")
+        np.testing.assert_array_equal(clip.rotations, ref.rotations)
+        assert a.info("09_06-run")["kind"] == "lossless"
+    back = tmp_path / "back"
+    assert main(["restore", str(coll), str(back)]) == 0
+    sources = [p for p in sorted(amc.glob("*")) if p.suffix in (".amc", ".asf")]
+    for p, n in zip(sources, lf.relative_names(sources)):
+        assert (back / n).read_bytes() == p.read_bytes(), n
+    for name in ("131_01.bvh", "131_02.bvh"):
+        assert (back / name).read_bytes() == (bvh / name).read_bytes()
+    # a stored path or clip name is unique in a collection; the collection is left as it was
+    index = (coll / "index.mcc").read_bytes()
+    capsys.readouterr()
+    assert main(["encode", str(bvh), "--lossless", "--into", str(coll)]) == 1
+    assert "already stores a file '131_01.bvh'" in capsys.readouterr().err
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "sub").mkdir()
+    (other / "sub" / "131_01.bvh").write_bytes((bvh / "131_01.bvh").read_bytes())  # stored as sub/131_01.bvh
+    (other / "x.bvh").write_bytes(b"")
+    assert main(["encode", str(other), "--lossless", "--into", str(coll)]) == 1
+    assert "already holds a clip named '131_01'" in capsys.readouterr().err
+    assert (coll / "index.mcc").read_bytes() == index and len(list(coll.glob("*.mch5"))) == 4
+    assert main(["encode", str(bvh), str(tmp_path / "x.mch5"), "--lossless", "--resume"]) == 1
+    assert "--resume does not apply to --lossless" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not SOURCES, reason=f"no dev data at {DATA}")

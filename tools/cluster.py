@@ -22,10 +22,10 @@ from ..formats.collection import INDEX_NAME, SHARD_CLIPS, Shard, read_index, sha
 from ..formats.container import SUFFIX, Archive
 from .batch import Stopped, Target, check_leftovers, encode_shard, find_inputs, made_here, plan_names, resume_target, run_targets
 
-__all__ = ["plan_collection", "encode_collection", "connect", "run_on_cluster"]
+__all__ = ["plan_collection", "encode_collection", "connect", "run_on_cluster", "existing_shards", "writer_lock"]
 
 
-def _existing(folder: Path) -> list[Shard]:
+def existing_shards(folder: Path) -> list[Shard]:
     """The shards of the collection at ``folder``: none for a new (absent or empty) folder."""
     if (folder / INDEX_NAME).exists():
         return read_index(folder)
@@ -51,7 +51,7 @@ def plan_collection(inputs: list[Path], folder: Path, settings: EncoderSettings,
     Inputs are grouped in order into shards of at most ``shard_clips`` clips."""
     if not (isinstance(shard_clips, int) and shard_clips >= 1):
         raise InvalidParameterError(f"shard_clips must be a positive integer, got {shard_clips!r}")
-    existing = _existing(folder)
+    existing = existing_shards(folder)
     names = plan_names([p.stem for p in inputs])
     where = {n: s for s in existing for n in s.clips}
     keep, present, clashes = [], [], []
@@ -97,11 +97,11 @@ def encode_collection(inputs, collection, settings: EncoderSettings | None = Non
     files = find_inputs(inputs)
     if not files:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, inputs)))
-    _existing(folder)  # a bad folder fails before anything is made
+    existing_shards(folder)  # a bad folder fails before anything is made
     new = not folder.exists()
     folder.mkdir(exist_ok=True)
     try:
-        with _writer_lock(folder):
+        with writer_lock(folder):
             return _encode_collection(files, folder, settings, client, jobs, shard_clips, resume, skip_bad,
                                       read_options or {}, on_start, on_clip, on_target)
     finally:
@@ -111,7 +111,7 @@ def encode_collection(inputs, collection, settings: EncoderSettings | None = Non
 
 
 @contextlib.contextmanager
-def _writer_lock(folder: Path):
+def writer_lock(folder: Path):
     """One writer at a time: an exclusive lock on ``folder/.lock`` (POSIX flock, released by
     the system when the process dies), else InvalidParameterError."""
     try:

@@ -421,7 +421,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--lossless", action="store_true",
                    help="keep every source file byte for byte instead (BVH, AMC and their ASF; folders are searched "
                         "for all three): `mocodec restore` writes them back with the same sha256, and each BVH or AMC "
-                        "still decodes as motion; the bound, keyframe and effort options do not apply (default: off)")
+                        "still decodes as motion; --jobs and --into (--shard-clips: source files per shard) work as for "
+                        "lossy clips, the output the same whatever --jobs; the bound, keyframe and effort options, "
+                        "--resume and --scheduler do not apply (default: off)")
     p.add_argument("--skip-bad", action="store_true",
                    help="skip an input that cannot be read or encoded, name it with its error, and write the "
                         "rest (default: stop at the first one and write nothing)")
