@@ -70,7 +70,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
     repeats). ``share_skeletons``: store a skeleton two or more clips share once (SPEC 4.1);
     False keeps every clip's frames exactly as the encoder made them (with ``dictionary=False``).
     ``texts``: source files kept as bytes (``.path``, ``.data``: `formats.lossless.TextFile`),
-    which `Archive.read_file` gives back beside the lossless clips' sources (SPEC 7).
+    which `Archive.read_file` gives back beside the lossless clips' sources (SPEC 10).
 
     Returns ``{"names": [...], "clip_bytes": [...]`` (each clip's stored frames, after shared
     skeletons and the dictionary), ``"skeletons", "skeleton_count", "dictionary", "catalog"``
@@ -121,7 +121,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
                     frames = [enc.meta_frame(meta, level)] + frames[1:]
                 stored.append(frames)
             # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
-            # (a lossless chunk's zstd frame is the frame its stored bytes hold: SPEC 7)
+            # (a lossless chunk's zstd frame is the frame its stored bytes hold: SPEC 10)
             use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
             shaped = [_zstd_frames(enc, frames) for enc, frames in zip(clips, stored)]
             trained = train_dictionary([z for z, _ in shaped], max(levels), always=dictionary is True) if use else None
@@ -208,12 +208,12 @@ def _zstd_frames(enc, frames):
 
 def _version_of(clips, texts) -> int:
     """The lowest format version that holds these clips and files: lossless clips and source
-    files came with version 2 (SPEC 7); a file without them stays readable by version 1."""
+    files came with version 2 (SPEC 10); a file without them stays readable by version 1."""
     return FORMAT_VERSION if texts or any(enc.lossless for enc in clips) else 1
 
 
 def _source_rows(clips, entries, texts, rows, parts, offset):
-    """The catalog's ``files`` (SPEC 7): each lossless clip's source, then each text file as one
+    """The catalog's ``files`` (SPEC 10): each lossless clip's source, then each text file as one
     more frame of /frames (a zstd frame of its bytes) after every clip's rows."""
     files, seen = [], set()
     for enc, entry in zip(clips, entries):
@@ -408,7 +408,7 @@ class Archive:
         return entries, index, catalog.get("config")
 
     def _source_files(self) -> dict:
-        """{stored path: its entry} of the catalog's ``files`` (SPEC 7), checked: each path a
+        """{stored path: its entry} of the catalog's ``files`` (SPEC 10), checked: each path a
         safe relative name, once; a clip that is in the catalog, or a row of no clip."""
         from .lossless import check_relative
 
@@ -438,7 +438,7 @@ class Archive:
         return out
 
     def read_file(self, path: str) -> bytes:
-        """A stored source file's bytes, exactly (SPEC 7): a text file's frame, or a lossless
+        """A stored source file's bytes, exactly (SPEC 10): a text file's frame, or a lossless
         clip's source rendered from its chunks."""
         from .lossless import render_clip
 

@@ -217,7 +217,7 @@ def decode_file(path) -> dict:
             rows = index[entry["rows"][0] : entry["rows"][1]]
             first = _frame(ds, rows, 0, dctx)
             n = struct.unpack_from("<I", first, 0)[0]
-            if json.loads(first[4 : 4 + n]).get("kind") == "lossless":  # SPEC 7
+            if json.loads(first[4 : 4 + n]).get("kind") == "lossless":  # SPEC 10
                 out[name] = _lossless(f, ds, rows, first, dctx)[0]
                 continue
             meta = _metadata(first)
@@ -276,14 +276,14 @@ def decode_file(path) -> dict:
     return out
 
 
-# -- SPEC 7: lossless clips and source files -------------------------------------------------------
+# -- SPEC 10: lossless clips and source files ------------------------------------------------------
 
 _BAD_CHARS = set('/\\:*?"<>|') | {chr(i) for i in range(32)}
 _RESERVED = {"con", "prn", "aux", "nul"} | {f"com{i}" for i in range(10)} | {f"lpt{i}" for i in range(10)}
 
 
 def _check_path(path):
-    """SPEC 7.1: a path a decoder may write."""
+    """SPEC 10.1: a path a decoder may write."""
     if not isinstance(path, str) or not path:
         raise SpecError("path")
     for part in path.split("/"):
@@ -293,7 +293,7 @@ def _check_path(path):
 
 
 def restore_files(path) -> dict:
-    """SPEC 7.1: {stored path: the file's bytes}, every path and SHA-256 checked."""
+    """SPEC 10.1: {stored path: the file's bytes}, every path and SHA-256 checked."""
     out = {}
     with h5py.File(path, "r") as f:
         dctx = _decompressor(f)
@@ -324,7 +324,7 @@ def restore_files(path) -> dict:
 
 
 def _uplanes(buf, pos, count, width=None):
-    """SPEC 7.3: u-planes of ``count`` values (Python ints)."""
+    """SPEC 10.3: u-planes of ``count`` values (Python ints)."""
     if width is None:
         width = buf[pos]
         pos += 1
@@ -349,7 +349,7 @@ def _digits(a):
 
 
 def _chunk7(blob, cols, L_want, dctx):
-    """SPEC 7.3: a lossless chunk's integers m, codes and fine values (each [c][t]), and its
+    """SPEC 10.3: a lossless chunk's integers m, codes and fine values (each [c][t]), and its
     number and gap exceptions ({index: bytes})."""
     if len(blob) < 4:
         raise SpecError("chunk header")
@@ -485,7 +485,7 @@ def _chunk7(blob, cols, L_want, dctx):
 
 
 def _number7(col, m, code, fine):
-    """SPEC 7.4: (the number's decimal value as (negative, A, q): V = ±A·10^-q, its text)."""
+    """SPEC 10.4: (the number's decimal value as (negative, A, q): V = ±A·10^-q, its text)."""
     style, d, P, S = col["style"], col["digits"], col["digits"], col["scale"]
     if style in (0, 1):
         neg = m < 0 or (m == 0 and code % 2 == 1)
@@ -525,7 +525,7 @@ def _plain(neg, A, q, lead):
 
 
 def _lossless(f, ds, rows, first, dctx):
-    """SPEC 7.2-7.6: a lossless clip's (motion (rotations, translations), source file bytes)."""
+    """SPEC 10.2-10.6: a lossless clip's (motion (rotations, translations), source file bytes)."""
     n = struct.unpack_from("<I", first, 0)[0]
     meta = json.loads(first[4 : 4 + n])
     if "skeleton_ref" in meta:
@@ -604,7 +604,7 @@ def _axis_quat(axis, theta):
 
 
 def _motion7(meta, sk, layout, values):
-    """SPEC 7.6: rotations (T, J, 4) and translations (T, J, 3) from channel values (T, W)."""
+    """SPEC 10.6: rotations (T, J, 4) and translations (T, J, 3) from channel values (T, W)."""
     T = values.shape[0]
     J = len(sk["names"])
     offsets = np.asarray(sk["offsets"], dtype=np.float64).reshape(J, 3)

@@ -210,7 +210,7 @@ def main(args=()):
     bad("truncated.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(data[: len(data) // 2]))
     bad("not_hdf5.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(b"HIERARCHY\nROOT x\n"))
     bad("bad_format_name.mch5", "FormatError", "format attribute", copy_then(lambda f: f.attrs.modify("format", np.bytes_(b"mocodex"))))
-    bad("future_version.mch5", "UnsupportedVersionError", "format version 3", copy_then(lambda f: f.attrs.modify("format_version", np.int64(3))))
+    bad("future_version.mch5", "UnsupportedVersionError", "format version 99", copy_then(lambda f: f.attrs.modify("format_version", np.int64(99))))
     bad("missing_catalog.mch5", "FormatError", "has no catalog attribute", copy_then(lambda f: f["frames"].attrs.__delitem__("catalog")))
     bad("missing_frames.mch5", "FormatError", "missing the /frames dataset", copy_then(lambda f: f.__delitem__("frames")))
 
