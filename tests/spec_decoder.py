@@ -293,7 +293,21 @@ def _check_path(path):
 
 
 def restore_files(path) -> dict:
-    """SPEC 10.1: {stored path: the file's bytes}, every path and SHA-256 checked."""
+    """SPEC 10.1: {stored path: the file's bytes}, every path and SHA-256 checked; a folder is a
+    collection (SPEC 9: its shards checked by `decode_collection`), each path once over them."""
+    import os
+
+    if os.path.isdir(path):
+        decode_collection(path)
+        with open(os.path.join(path, "index.mcc"), "rb") as f:
+            shards = json.loads(f.read().partition(b"\n")[2])["shards"]
+        out = {}
+        for s in shards:
+            for name, data in restore_files(os.path.join(path, s["file"])).items():
+                if name in out:
+                    raise SpecError("path in two shards")
+                out[name] = data
+        return out
     out = {}
     with h5py.File(path, "r") as f:
         dctx = _decompressor(f)

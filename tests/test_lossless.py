@@ -24,6 +24,8 @@ from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 from mocodec.tools.cli import main
 
+import spec_decoder
+
 SOURCES = sorted(p for p in DATA.rglob("*") if p.suffix.lower() in (".bvh", ".amc", ".asf")) if DATA.exists() else []
 # Every dev file restores byte for byte: by default a sample (the two smallest and the largest
 # BVH/AMC of each set, and its smallest ASF); all of them with MOCODEC_FULL_DATA=1, and under
@@ -121,7 +123,8 @@ def test_a_lossless_collection_grows_decodes_and_restores(tmp_path, capsys):
     assert main(["encode", str(amc), "--lossless", "--into", str(coll), "--shard-clips", "3"]) == 0
     assert main(["encode", str(bvh), "--lossless", "--into", str(coll)]) == 0
     with Archive(coll) as a:
-        assert [s.file for s in a.shards] == [f"shard-{i:06d}.mch5" for i in range(4)]  # 8 files by 3, then 2
+        assert [s.file for s in a.shards] == [f"shard-{i:06d}.mch5" for i in range(3)]  # 4 AMCs by 3, then 2 BVHs
+        assert [len(s.clips) for s in a.shards] == [3, 1, 2]
         assert len(a.files) == 10 and sum(f.endswith(".asf") for f in a.files) == 4
         ref = load_clip(bvh / "131_02.bvh")
         clip = a.decode("131_02")
@@ -146,9 +149,21 @@ def test_a_lossless_collection_grows_decodes_and_restores(tmp_path, capsys):
     (other / "x.bvh").write_bytes(b"")
     assert main(["encode", str(other), "--lossless", "--into", str(coll)]) == 1
     assert "already holds a clip named '131_01'" in capsys.readouterr().err
-    assert (coll / "index.mcc").read_bytes() == index and len(list(coll.glob("*.mch5"))) == 4
+    assert (coll / "index.mcc").read_bytes() == index and len(list(coll.glob("*.mch5"))) == 3
     assert main(["encode", str(bvh), str(tmp_path / "x.mch5"), "--lossless", "--resume"]) == 1
     assert "--resume does not apply to --lossless" in capsys.readouterr().err
+
+
+def test_the_spec_decoder_restores_a_lossless_collection(tmp_path):
+    vectors = Path(__file__).parent / "vectors" / "valid"
+    sources = [vectors / n for n in ("lossless_run.amc", "lossless_run.asf", "lossless_walk.bvh")]
+    coll = tmp_path / "coll"
+    assert main(["encode", *map(str, sources), "--lossless", "--into", str(coll), "--shard-clips", "1"]) == 0
+    theirs = spec_decoder.restore_files(coll)  # the decoder written from SPEC.md alone
+    assert theirs == {p.name: p.read_bytes() for p in sources}
+    assert len(list(coll.glob("shard-*.mch5"))) == 2  # the ASF joins its AMC's shard
+    assert main(["encode", str(sources[1]), "--lossless", "--into", str(tmp_path / "asf_only")]) == 1
+    assert not (tmp_path / "asf_only").exists()
 
 
 @pytest.mark.skipif(not SOURCES, reason=f"no dev data at {DATA}")

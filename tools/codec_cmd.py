@@ -421,7 +421,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--lossless", action="store_true",
                    help="keep every source file byte for byte instead (BVH, AMC and their ASF; folders are searched "
                         "for all three): `mocodec restore` writes them back with the same sha256, and each BVH or AMC "
-                        "still decodes as motion; --jobs and --into (--shard-clips: source files per shard) work as for "
+                        "still decodes as motion; --jobs and --into (text files join the shard of their clips) work as for "
                         "lossy clips, the output the same whatever --jobs; the bound, keyframe and effort options, "
                         "--resume and --scheduler do not apply (default: off)")
     p.add_argument("--skip-bad", action="store_true",

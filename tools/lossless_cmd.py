@@ -166,9 +166,24 @@ def _report(args, rows: list, head: dict, where: str, t0: float) -> int:
     return 0
 
 
+def _shard_groups(encoded: list, per: int) -> list | None:
+    """Input positions grouped in order into shards of at most ``per`` clips, each text file in
+    the shard of the clips around it (a shard holds at least one clip: None when none is)."""
+    groups: list = [[]]
+    count = 0
+    for i, enc in enumerate(encoded):
+        clip = not isinstance(enc, TextFile)
+        if clip and count == per:
+            groups.append([])
+            count = 0
+        groups[-1].append(i)
+        count += clip
+    return groups if count else None
+
+
 def _into_collection(args, folder: Path, paths: list, names: list, t0: float) -> int:
     """The sources added to the collection ``folder`` as new shards of at most ``--shard-clips``
-    files each (in input order), then its index replaced once: stopped or failed before that,
+    clips each (in input order, text files with them), then its index replaced once: stopped or failed before that,
     the new shards are removed and the collection is as it was."""
     existing_shards(folder)  # a bad folder fails before any work
     new = not folder.exists()
@@ -197,8 +212,10 @@ def _into_collection(args, folder: Path, paths: list, names: list, t0: float) ->
                                             f"{f' and {len(again) - 1} more' if len(again) > 1 else ''}; clip names are "
                                             "unique in a collection: rename the file")
             clip_names = iter(planned)
-            per = args.shard_clips or SHARD_CLIPS
-            groups = [list(range(a, min(a + per, len(paths)))) for a in range(0, len(paths), per)]
+            groups = _shard_groups(encoded, args.shard_clips or SHARD_CLIPS)
+            if groups is None:
+                raise InvalidParameterError(f"{folder}: a collection's shard holds at least one clip, and none of these "
+                                            "files is a BVH or AMC clip (text files only): add them with their clips")
             shards = []
             for file, group in zip(shard_files(existing, len(groups)), groups):
                 clips = [encoded[i] for i in group if not isinstance(encoded[i], TextFile)]
