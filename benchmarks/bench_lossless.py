@@ -1,13 +1,17 @@
 """Lossless mode (issue 14): bytes against xz -9e and zstd -19 --long, and speed.
 
-    python benchmarks/bench_lossless.py [--sets hdm05,bandai,...] [--quick]
+    python benchmarks/bench_lossless.py [--sets hdm05,bandai,cmu,xia] [--quick]
 
-For each dev set (ASF files included beside their AMCs), prints the source bytes, the bytes of
-the .mch5 file `mocodec encode SET OUT.mch5 --lossless` writes (one archive per set), and in the same run the same files through xz -9e (Python's lzma, preset 9 |
+For each dev set (ASF files included beside their AMCs; CMU is both CMU folders), prints the
+source bytes, the bytes of the .mch5 file `mocodec encode SET OUT.mch5 --lossless` writes (one
+archive per set), and in the same run the same files through xz -9e (Python's lzma, preset 9 |
 EXTREME, as ``xz -9e`` writes) and zstd -19 --long (window 2^27, long-distance matching), each
-file compressed on its own and the whole set as one tar; then the ratios to xz and the encode and
-restore speed in MB of source text per CPU second. Every file is checked to restore byte for
-byte (same sha256). ``--quick`` skips the whole-set tar baselines.
+file compressed on its own and the whole set as one tar; then the ratios to xz -9e, and the
+encode and restore speed in MB of source text per CPU second (one core): of the library calls
+(`encode_source` + `write_archive`, `Archive.read_file`) and of the whole commands (``mocodec
+encode --lossless --jobs 1`` and ``mocodec restore`` as child processes, their user + system
+CPU time, start-up included). Every file is checked to restore byte for byte (same sha256), by
+the library and by the command. ``--quick`` skips the whole-set tar baselines.
 """
 
 from __future__ import annotations
@@ -16,6 +20,10 @@ import argparse
 import hashlib
 import io
 import lzma
+import os
+import resource
+import subprocess
+import sys
 import tarfile
 import tempfile
 import time
@@ -28,17 +36,35 @@ from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.lossless import TextFile, encode_source, relative_names
 
 SETS = {
-    "hdm05": "hdm05",
-    "bandai": "bandai_namco",
-    "cmu_asfamc": "cmu_asfamc",
-    "cmu_bvh": "cmu_bvh",
-    "xia": "xia_style",
+    "hdm05": ["hdm05"],
+    "bandai": ["bandai_namco"],
+    "cmu": ["cmu_asfamc", "cmu_bvh"],
+    "xia": ["xia_style"],
 }
 
 
-def files_of(folder: str) -> list:
-    root = DATA / folder
-    return sorted(p for p in root.rglob("*") if p.suffix.lower() in (".bvh", ".amc", ".asf"))
+def files_of(folders: list) -> list:
+    return sorted(p for f in folders for p in (DATA / f).rglob("*") if p.suffix.lower() in (".bvh", ".amc", ".asf"))
+
+
+def child_cpu(cmd: list) -> float:
+    """User + system CPU seconds of one command run as a child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def whole_commands(folders: list, paths: list, names: list, d: Path) -> tuple[float, float, list]:
+    """CPU seconds of ``mocodec encode --lossless --jobs 1`` and ``mocodec restore`` on the set,
+    and the files the command did not restore byte for byte."""
+    out, back = d / "cmd.mch5", d / "back"
+    mocodec = [sys.executable, "-m", "mocodec.tools.cli"]
+    encode = child_cpu(mocodec + ["encode", *[str(DATA / f) for f in folders], str(out), "--lossless", "--jobs", "1"])
+    restore = child_cpu(mocodec + ["restore", str(out), str(back)])
+    common = Path(os.path.commonpath([str(p.parent) for p in paths]))
+    bad = [n for p in paths if (back / (n := str(p.relative_to(common)))).read_bytes() != p.read_bytes()]
+    return encode, restore, bad
 
 
 def xz(data: bytes) -> int:
@@ -60,8 +86,8 @@ def tar_of(paths: list) -> bytes:
     return buf.getvalue()
 
 
-def measure(name: str, folder: str, quick: bool) -> dict:
-    paths = files_of(folder)
+def measure(name: str, folders: list, quick: bool) -> dict:
+    paths = files_of(folders)
     datas = [p.read_bytes() for p in paths]
     raw = sum(map(len, datas))
     with tempfile.TemporaryDirectory() as d:
@@ -75,6 +101,7 @@ def measure(name: str, folder: str, quick: bool) -> dict:
         with Archive(out) as a:
             back = {n: a.read_file(n) for n in a.files}
         restore = time.process_time() - t
+        cmd_encode, cmd_restore, cmd_bad = whole_commands(folders, paths, relative_names(paths), Path(d))
     names = relative_names(paths)
     bad = [n for n, dat in zip(names, datas) if hashlib.sha256(back.get(n, b"")).digest() != hashlib.sha256(dat).digest()]
     row = {
@@ -86,7 +113,9 @@ def measure(name: str, folder: str, quick: bool) -> dict:
         "zstd_each": sum(map(zstd_long, datas)),
         "encode_mbs": raw / encode / 1e6,
         "restore_mbs": raw / restore / 1e6,
-        "bad": bad,
+        "cmd_encode_mbs": raw / cmd_encode / 1e6,
+        "cmd_restore_mbs": raw / cmd_restore / 1e6,
+        "bad": bad + [f"{n} (by the command)" for n in cmd_bad],
         "text_files": sum(isinstance(s, TextFile) and s.note is not None for s in stored),
     }
     if not quick:
@@ -105,7 +134,7 @@ def main():
     head = f"{'set':11s} {'files':>5s} {'source':>10s} {'mocodec':>9s} {'xz -9e':>9s} {'zstd-19L':>9s} {'/xz':>6s} {'/zstd':>6s}"
     if not args.quick:
         head += f" {'xz tar':>9s} {'zstd tar':>9s} {'/xz tar':>7s}"
-    head += f" {'enc MB/s':>8s} {'res MB/s':>8s}"
+    head += f" {'enc MB/s':>8s} {'res MB/s':>8s} {'cmd enc':>7s} {'cmd res':>7s}"
     print(head)
     for r in rows:
         line = (
@@ -114,14 +143,16 @@ def main():
         )
         if not args.quick:
             line += f" {r['xz_tar']:9d} {r['zstd_tar']:9d} {r['ours'] / r['xz_tar']:7.3f}"
-        line += f" {r['encode_mbs']:8.1f} {r['restore_mbs']:8.1f}"
+        line += f" {r['encode_mbs']:8.1f} {r['restore_mbs']:8.1f} {r['cmd_encode_mbs']:7.1f} {r['cmd_restore_mbs']:7.1f}"
         print(line)
         if r["bad"]:
             print(f"  NOT RESTORED BYTE FOR BYTE: {', '.join(r['bad'])}")
         if r["text_files"]:
             print(f"  {r['text_files']} BVH/AMC file(s) kept as text only (not decodable as motion)")
     raw = sum(r["raw"] for r in rows)
-    print(f"all sets: {sum(r['ours'] for r in rows) / sum(r['xz_each'] for r in rows):.3f} x xz -9e (each file)")
+    print(f"all sets: {sum(r['ours'] for r in rows) / sum(r['xz_each'] for r in rows):.3f} x xz -9e (each file); "
+          f"{raw / 1e6:.1f} MB of source; MB/s are MB of source text per CPU second, one core "
+          "(library calls, then whole commands)")
 
 
 if __name__ == "__main__":
