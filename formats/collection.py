@@ -330,6 +330,10 @@ class Collection:
             self._files = where
         return self._files
 
+    @property
+    def text_bytes(self) -> int:
+        return sum(self.archive(i).text_bytes for i in range(len(self.shards)))
+
     def read_file(self, path: str) -> bytes:
         """A stored source file's bytes, exactly, from the shard that holds it (`Archive.read_file`)."""
         i = self._file_shards().get(path)

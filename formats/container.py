@@ -437,6 +437,11 @@ class Archive:
             out[e["path"]] = e
         return out
 
+    @property
+    def text_bytes(self) -> int:
+        """Stored bytes of the text files (the source files that are no clip: an ASF)."""
+        return int(sum(int(self._index[e["row"], 1]) for e in self._files.values() if "row" in e))
+
     def read_file(self, path: str) -> bytes:
         """A stored source file's bytes, exactly (SPEC 10): a text file's frame, or a lossless
         clip's source rendered from its chunks."""

@@ -130,6 +130,11 @@ def test_a_lossless_collection_grows_decodes_and_restores(tmp_path, capsys):
         clip = a.decode("131_02")
         np.testing.assert_array_equal(clip.rotations, ref.rotations)
         assert a.info("09_06-run")["kind"] == "lossless"
+    capsys.readouterr()
+    assert main(["info", str(coll)]) == 0
+    head = capsys.readouterr().out.splitlines()[0]
+    with Archive(coll) as a:
+        assert a.text_bytes > 0 and f"{a.text_bytes:,} text files" in head and "10 source file(s) kept" in head
     back = tmp_path / "back"
     assert main(["restore", str(coll), str(back)]) == 0
     sources = [p for p in sorted(amc.glob("*")) if p.suffix in (".amc", ".asf")]

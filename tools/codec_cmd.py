@@ -334,6 +334,7 @@ def container_info(path) -> dict:
     with Archive(path) as arc:
         clips = [arc.info(n) | {"stored_name": n} for n in arc.names]
         files = list(arc.files)
+        texts = arc.text_bytes
         shared = arc.shared_bytes()
         catalog = arc.catalog_bytes
         index = getattr(arc, "index_bytes", 0)  # a collection's index file
@@ -342,7 +343,7 @@ def container_info(path) -> dict:
     for c in clips:
         c["ratio"] = c["frame_count"] * c["joint_count"] * 28 / c["bytes"]
     return {"path": str(path), "file_bytes": size, "payload_bytes": payload, "shared_bytes": shared,
-            "catalog_bytes": catalog, "clips": clips, "files": files} | ({"index_bytes": index} if index else {})
+            "catalog_bytes": catalog, "clips": clips, "files": files, "text_bytes": texts} | ({"index_bytes": index} if index else {})
 
 
 def format_container_info(info: dict) -> str:
@@ -350,9 +351,11 @@ def format_container_info(info: dict) -> str:
     shared = sum(sh.values())
     parts = [f"{sh['skeletons']:,} shared skeletons" if sh["skeletons"] else "",
              f"{sh['dictionary']:,} zstd dictionary" if sh["dictionary"] else "",
-             f"{info['catalog_bytes']:,} catalog", f"{info['index_bytes']:,} collection index" if "index_bytes" in info else ""]
+             f"{info['catalog_bytes']:,} catalog", f"{info['index_bytes']:,} collection index" if "index_bytes" in info else "",
+             f"{info['text_bytes']:,} text files" if info.get("text_bytes") else ""]
     parts = ", ".join(p for p in parts if p)
-    rest = info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"] - info.get("index_bytes", 0)
+    rest = (info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"] - info.get("index_bytes", 0)
+            - info.get("text_bytes", 0))
     lines = [f"{info['path']}: {len(info['clips'])} clip(s), {info['file_bytes']:,} bytes "
              f"({parts}, {rest:,} HDF5 structure and attributes)"]
     if info.get("files"):
