@@ -94,13 +94,7 @@ def _catalog(f):
 
 
 def _frame(ds, rows, row, dctx):
-    off, length, crc, _ = (int(v) for v in rows[row])
-    if off + length > ds.shape[0]:
-        raise SpecError("truncated")
-    raw = ds[off : off + length].tobytes()
-    if zlib.crc32(raw) != crc:
-        raise SpecError("crc")
-    return dctx.decompress(raw)
+    return dctx.decompress(_raw(ds, rows, row))
 
 
 def _decompressor(f):

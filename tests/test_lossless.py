@@ -15,6 +15,7 @@ import pytest
 import zstandard
 
 from conftest import DATA
+from crafted import GOOD_BVH
 from mocodec.codec import lossless as coder
 from mocodec.codec.decimal import FIXED, GENERAL, STRIP, Columns
 from mocodec.codec.errors import CorruptDataError, FormatError, InvalidParameterError
@@ -190,23 +191,7 @@ def test_lossless_clip_motion_is_the_readers(rel, tmp_path):
 
 # -- odd files -----------------------------------------------------------------------------------
 
-HEADER = b"""HIERARCHY
-ROOT Hips
-{
-\tOFFSET 0.0 0.0 0.0
-\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-\tJOINT Spine
-\t{
-\t\tOFFSET 0.0 10.0 0.0
-\t\tCHANNELS 3 Zrotation Xrotation Yrotation
-\t\tEnd Site
-\t\t{
-\t\t\tOFFSET 0.0 5.0 0.0
-\t\t}
-\t}
-}
-MOTION
-"""
+HEADER = GOOD_BVH[: GOOD_BVH.index("MOTION\n") + 7].encode()  # two joints, an end site
 
 
 def bvh(frames: list, nl: bytes = b"\n", frame_time: bytes = b".0083333") -> bytes:

@@ -69,15 +69,10 @@ def lossless(name, sources):
     assert all(isinstance(e, TextFile) == (str(p).endswith(".asf")) for e, (p, _) in zip(encoded, sources))
     out = VALID / f"{name}.mch5"
     write_archive(out, [e for e in encoded if not isinstance(e, TextFile)], texts=[e for e in encoded if isinstance(e, TextFile)])
-    expected = {}
+    save_expected(out, name)
     with Archive(out) as a:
-        for n in a.names:
-            d = a.decode(n)
-            expected[f"{n}/rotations"] = d.rotations
-            expected[f"{n}/translations"] = d.translations
         for p, n in sources:
             assert a.read_file(n) == Path(p).read_bytes()
-    np.savez_compressed(VALID / f"{name}.expected.npz", **expected)
     return out
 
 
