@@ -13,21 +13,22 @@ buffer). Checksums and where the bytes live are the container's business, not th
 from __future__ import annotations
 
 import bisect
+import unicodedata
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
 from . import quat
 from .clip import Clip, nominal_rate
-from .errors import CorruptDataError, FormatError, InvalidParameterError
+from .errors import CorruptDataError, FormatError, InvalidClipError, InvalidParameterError
 from .lattice import dequantize_joint_major
-from .layout import decompress, uncoded_rotations, uncoded_translations, unpack_chunk, unpack_meta
+from .layout import METADATA_MAX, decompress, uncoded_rotations, uncoded_translations, unpack_chunk, unpack_meta
 from .metrics import matrix_columns
 from .skeleton import Skeleton
 from .streams import join
 from .units import Unit
 
-__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "basis_matrix"]
+__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "basis_matrix", "has_control_characters", "MAX_FRAMES", "EXPANSION"]
 
 # chunk frames: a list indexed by chunk number, or a function of the chunk number
 Chunks = Sequence[bytes] | Callable[[int], bytes]
@@ -37,18 +38,31 @@ Chunks = Sequence[bytes] | Callable[[int], bytes]
 REQUIRED = ("frame_count", "frame_time", "unit", "skeleton", "rotation_joints", "rotation_steps", "translation_joints",
             "translation_steps", "constant_rotations", "constant_translations", "chunk_starts", "residuals")
 
+# Limits of SPEC 7, which no file mocodec writes comes near and which keep a decoder's memory
+# bounded by the file's bytes: a clip has fewer than 2**31 frames, and decodes to at most
+# EXPANSION joint-frames per byte it stores (a keyframes-only or constant clip expands a lot:
+# measured at most ~265 with 256-frame chunks, ~4,100 for the chunk frames alone of a constant
+# clip in 4096-frame chunks); a chunk's key stream stays far from 64-bit overflow.
+MAX_FRAMES = 2**31 - 1
+EXPANSION = 4096
+KEY_STREAM_MAX = 2**58
+UNIT_TOLERANCE = 1e-6  # |norm - 1| of a stored constant rotation (binary64 values)
+BASIS_TOLERANCE = 1e-3  # |norm - 1| of a chart basis quaternion (binary32 values, normalised on use)
+
 
 def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
     """SPEC 4: the fields of a metadata frame (zstd), its ``skeleton_ref`` resolved (4.1), every
     required field present. ``skeletons``: a mapping or a function from a ``skeleton_ref`` to
     the skeleton's frame (None when there is none); ``dctx``: a decompressor with the file's
-    dictionary (SPEC 3.1)."""
-    meta = unpack_meta(decompress(frame, f"{what} metadata", dctx), what)
+    dictionary (SPEC 3.1). The fields' types and values are checked by `ClipDecoder`."""
+    meta = unpack_meta(decompress(frame, f"{what} metadata", dctx, METADATA_MAX), what)
     if "skeleton_ref" in meta and "skeleton" not in meta:
         ref = meta["skeleton_ref"]
+        if not isinstance(ref, str):
+            raise FormatError(f"{what}: skeleton_ref must be a string, got {_shown(ref)}")
         found = None
         if skeletons is not None:
-            found = skeletons(str(ref)) if callable(skeletons) else skeletons.get(str(ref))
+            found = skeletons(ref) if callable(skeletons) else skeletons.get(ref)
         if found is None:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
         meta["skeleton"] = found if isinstance(found, dict) else read_skeleton(found, f"{what}: skeleton {ref!r}")
@@ -61,10 +75,148 @@ def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
 def read_skeleton(frame: bytes, where: str) -> dict:
     """SPEC 4.1: a shared skeleton's frame (zstd, never with the dictionary), read as a metadata
     frame holding only ``skeleton``."""
-    skeleton = unpack_meta(decompress(frame, where), where).get("skeleton")
+    skeleton = unpack_meta(decompress(frame, where, None, METADATA_MAX), where).get("skeleton")
     if not isinstance(skeleton, dict):
         raise FormatError(f"{where}: no skeleton in it")
     return skeleton
+
+
+def _shown(value, width: int = 60) -> str:
+    """A value read from a file, for a message: repr (escapes control characters), cut short."""
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+class _Fields:
+    """Checks of metadata fields (SPEC 4 and 7): each returns the value as the decoder uses it,
+    or raises FormatError naming the clip and the field."""
+
+    def __init__(self, meta: dict, what: str):
+        self.meta, self.what = meta, what
+
+    def fail(self, key: str, must: str):
+        value = self.meta.get(key)
+        raise FormatError(f"{self.what}: metadata field {key} must be {must}, got {_shown(value)}")
+
+    def integer(self, key: str, lo: int, hi: int, value=None) -> int:
+        v = self.meta[key] if value is None else value
+        if type(v) is not int or not lo <= v <= hi:
+            self.fail(key, f"an integer from {lo:,} to {hi:,}")
+        return v
+
+    def number(self, key: str, value=None) -> float:
+        v = self.meta[key] if value is None else value
+        if type(v) not in (int, float) or not np.isfinite(v):
+            self.fail(key, "a finite number")
+        return float(v)
+
+    def ints(self, key: str, lo: int, hi: int, value=None, increasing: bool = False) -> np.ndarray:
+        """A list of integers in ``lo .. hi - 1`` (strictly increasing if asked)."""
+        v = self.meta[key] if value is None else value
+        a = _int_list(v)
+        if a is None or (a.size and (a.min() < lo or a.max() >= hi)) or (increasing and (np.diff(a) <= 0).any()):
+            self.fail(key, f"a list of{' increasing' if increasing else ''} integers from {lo} to {hi - 1}")
+        return a
+
+    def floats(self, key: str, width: int | None, count: int, value=None) -> np.ndarray:
+        """Finite numbers, ``(count,)`` or ``(count, width)`` (JSON numbers or a binary array)."""
+        v = self.meta[key] if value is None else value
+        shape = (count,) if width is None else (count, width)
+        try:
+            a = np.asarray(v, dtype=np.float64) if isinstance(v, list) else None
+        except (TypeError, ValueError, OverflowError):
+            a = None
+        if a is not None and a.size == 0 and count == 0:
+            a = a.reshape(shape)
+        if a is None or a.shape != shape or not np.isfinite(a).all():
+            self.fail(key, f"{count} finite number{'s' if count != 1 else ''}" + (f" in rows of {width}" if width else ""))
+        return a
+
+    def text(self, key: str, value=None, optional: bool = False) -> str:
+        v = self.meta.get(key) if value is None else value
+        if not isinstance(v, str) or _has_control(v):
+            self.fail(key, "a string without control characters")
+        return v
+
+
+def _int_list(v) -> np.ndarray | None:
+    """A JSON list of integers (not floats, not above int64) as int64, or None."""
+    if not isinstance(v, list):
+        return None
+    if not v:
+        return np.zeros(0, dtype=np.int64)
+    try:
+        a = np.asarray(v)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if a.ndim != 1 or a.dtype.kind not in "iub" or (a.dtype.kind == "u" and int(a.max()) >= 2**63):
+        return None
+    return a.astype(np.int64)
+
+
+def has_control_characters(text: str) -> bool:
+    """Whether ``text`` holds control, format, surrogate, line or paragraph separator characters
+    (Unicode Cc, Cf, Cs, Zl, Zp): from a file, they would reach a terminal or a file's structure
+    (a NUL, a newline, an ANSI escape, a right-to-left override)."""
+    return not text.isprintable() and any(unicodedata.category(ch) in ("Cc", "Cf", "Cs", "Zl", "Zp") for ch in text)
+
+
+_has_control = has_control_characters
+
+
+def _skeleton(d, what: str) -> Skeleton:
+    """SPEC 4: the metadata's skeleton, every field checked, as a `Skeleton`."""
+    if not isinstance(d, dict):
+        raise FormatError(f"{what}: metadata field skeleton must be an object, got {_shown(d)}")
+    f = _Fields(d, what)
+    for key in ("names", "parents", "offsets", "end_site_parents", "end_site_offsets", "channels"):
+        if key not in d:
+            raise FormatError(f"{what}: the skeleton lacks {key}")
+    names = d["names"]
+    if not isinstance(names, list) or not names:
+        f.fail("names", "a list of joint names")
+    for n in names:
+        if not isinstance(n, str) or _has_control(n) or len(n) > 256:
+            raise FormatError(f"{what}: joint name {_shown(n)} is not a string of at most 256 characters without "
+                              f"control characters")
+    J = len(names)
+    parents = f.ints("parents", -1, J)
+    if parents.size != J:
+        f.fail("parents", f"{J} integers (one per joint)")
+    offsets = f.floats("offsets", 3, J)
+    es_parents = f.ints("end_site_parents", 0, J)
+    es_offsets = f.floats("end_site_offsets", 3, es_parents.size)
+    channels = d["channels"]
+    if (not isinstance(channels, list) or len(channels) != J
+            or not all(isinstance(c, list) and len(c) <= 6 and all(isinstance(x, str) for x in c) for c in channels)):
+        f.fail("channels", f"{J} lists of channel names")
+    try:
+        return Skeleton(names=tuple(names), parents=parents, offsets=offsets, end_site_parents=es_parents,
+                        end_site_offsets=es_offsets, channels=tuple(tuple(c) for c in channels))
+    except InvalidClipError as e:
+        raise FormatError(f"{what}: the skeleton is malformed ({e})") from None
+
+
+def _informative(f: _Fields, joints: int) -> None:
+    """SPEC 4's optional informative fields: absent, or of their stated type."""
+    m = f.meta
+    if "name" in m:
+        f.text("name")
+    if "keyframe_count" in m:
+        f.integer("keyframe_count", 0, MAX_FRAMES)
+    if "max_error_mm" in m:
+        if f.number("max_error_mm") < 0:
+            f.fail("max_error_mm", "a number of millimetres, 0 or more")
+    if "worst_joint" in m:
+        f.text("worst_joint")
+    if "worst_frame" in m:
+        f.integer("worst_frame", 0, MAX_FRAMES)
+    if "source" in m:
+        src = m["source"]
+        if (not isinstance(src, dict) or not isinstance(src.get("file", ""), str) or _has_control(src.get("file", ""))
+                or not (type(src.get("bytes", 0)) is int and src.get("bytes", 0) >= 0)
+                or not (isinstance(src.get("sha256", "0" * 64), str) and len(src.get("sha256", "0" * 64)) == 64)):
+            f.fail("source", 'an object {"file": a name, "bytes": a size, "sha256": 64 hex digits}')
 
 
 class ClipDecoder:
@@ -76,55 +228,75 @@ class ClipDecoder:
     ``skeletons`` resolves a ``skeleton_ref`` (SPEC 4.1): a mapping or a function from the ref
     to the skeleton's zstd frame (or to its already read dict); ``dctx``: a zstd decompressor
     with the file's dictionary (`layout.dictionary_decompressor`), or None; ``what`` names the
-    clip in error messages (e.g. ``"walk.mch5: clip 'walk'"``).
+    clip in error messages (e.g. ``"walk.mch5: clip 'walk'"``); ``stored_bytes``: the bytes the
+    clip stores (its metadata and chunk frames), which bounds how far it may expand (SPEC 7:
+    a container reading untrusted bytes gives it; None skips that check).
+
+    Every field is checked here, once (SPEC 7): a FormatError names the clip and the field.
     """
 
-    def __init__(self, meta_frame: bytes, skeletons: Mapping | Callable | None = None, dctx=None, what: str = "clip"):
+    def __init__(self, meta_frame: bytes, skeletons: Mapping | Callable | None = None, dctx=None, what: str = "clip",
+                 stored_bytes: int | None = None):
         self.what = what
         self._dctx = dctx
         meta = read_meta(meta_frame, what, skeletons, dctx)
-        try:
-            self.skeleton = Skeleton.from_dict(meta["skeleton"])
-            self.frame_count = int(meta["frame_count"])
-            self.rot_joints = np.asarray(meta["rotation_joints"], dtype=np.int64)
-            self.rot_steps = np.asarray(meta["rotation_steps"], dtype=np.float64)
-            self.tr_joints = np.asarray(meta["translation_joints"], dtype=np.int64)
-            self.tr_steps = np.asarray(meta["translation_steps"], dtype=np.float64)
-            rot_const = np.asarray(meta["constant_rotations"], dtype=np.float64).reshape(-1, 4)
-            tr_const = np.asarray(meta["constant_translations"], dtype=np.float64).reshape(-1, 3)
-            self.starts = np.asarray(meta["chunk_starts"], dtype=np.int64)
-        except (KeyError, TypeError, ValueError) as e:
-            raise FormatError(f"{what}: malformed metadata ({e})") from None
-        J = self.skeleton.joint_count
+        f = _Fields(meta, what)
+        self.frame_count = f.integer("frame_count", 1, MAX_FRAMES)
+        frame_time = f.number("frame_time")
+        if not (frame_time > 0 and np.isfinite(1.0 / frame_time)):
+            f.fail("frame_time", "a positive number of seconds with a finite rate (1 / frame_time)")
+        unit = meta["unit"]
+        if (not isinstance(unit, dict) or not isinstance(unit.get("name"), str) or not unit["name"]
+                or len(unit["name"]) > 64 or _has_control(unit["name"]) or type(unit.get("metres")) not in (int, float)
+                or not (np.isfinite(unit["metres"]) and unit["metres"] > 0)
+                or not isinstance(unit.get("guessed", False), bool)):
+            f.fail("unit", 'an object {"name": a short string, "metres": a positive number, "guessed": true or false}')
+        self.skeleton = _skeleton(meta["skeleton"], what)
         sk = self.skeleton
+        J = sk.joint_count
+        if stored_bytes is not None and self.frame_count * J > EXPANSION * stored_bytes:
+            raise FormatError(f"{what}: metadata field frame_count {self.frame_count:,} with {J} joints is more than the "
+                              f"{stored_bytes:,} bytes the clip stores can hold ({EXPANSION:,} joint-frames a byte); "
+                              f"the file is corrupt")
+        self.rot_joints = f.ints("rotation_joints", 0, J, increasing=True)
+        self.tr_joints = f.ints("translation_joints", 0, J, increasing=True)
+        R, P = self.rot_joints.size, self.tr_joints.size
+        self.rot_steps = f.floats("rotation_steps", None, R)
+        self.tr_steps = f.floats("translation_steps", None, P)
+        if R and not ((self.rot_steps > 0) & (self.rot_steps <= 1)).all():
+            f.fail("rotation_steps", "numbers above 0 and at most 1 (modified Rodrigues parameters)")
+        if P and not ((self.tr_steps > 0) & (self.tr_steps <= 1e30)).all():
+            f.fail("translation_steps", "numbers above 0 and at most 1e30")
         ur, ut = uncoded_rotations(sk, self.rot_joints), uncoded_translations(sk, self.tr_joints)
-        if (rot_const.shape[0] != ur.size or tr_const.shape[0] != ut.size or self.rot_steps.shape != self.rot_joints.shape
-                or self.tr_steps.shape != self.tr_joints.shape or (self.rot_joints.size and self.rot_joints.max() >= J)
-                or (self.tr_joints.size and self.tr_joints.max() >= J)):
-            raise FormatError(f"{what}: metadata arrays do not match the skeleton")
+        rot_const = f.floats("constant_rotations", 4, ur.size)
+        if ur.size and np.abs(np.sqrt(np.einsum("ij,ij->i", rot_const, rot_const)) - 1.0).max() > UNIT_TOLERANCE:
+            f.fail("constant_rotations", f"unit quaternions (norm within {UNIT_TOLERANCE:g} of 1)")
+        tr_const = f.floats("constant_translations", 3, ut.size)
+        self.starts = f.ints("chunk_starts", 0, self.frame_count, increasing=True)
+        if self.starts.size < 1 or self.starts[0] != 0:
+            f.fail("chunk_starts", "a list of increasing frame numbers starting at 0 and below frame_count")
         # full (J, ...) constants: offsets everywhere, stored constants where given (SPEC 6.4)
         self.const_rot = quat.identity((J,))
         self.const_rot[ur] = rot_const
         self.const_tr = sk.offsets.copy()
         self.const_tr[ut] = tr_const
-        st = self.starts
-        if st.ndim != 1 or st.size < 1 or st[0] != 0 or (np.diff(st) <= 0).any() or st[-1] >= self.frame_count:
-            raise FormatError(f"{what}: chunk_starts must start at 0 and increase below frame_count")
-        try:
-            bj = np.asarray(meta.get("basis_joints", []), dtype=np.int64)
-            bq = np.asarray(meta.get("basis_quaternions", []), dtype=np.float64).reshape(-1, 4)
-        except (TypeError, ValueError) as e:
-            raise FormatError(f"{what}: malformed chart bases ({e})") from None
-        if bj.size != bq.shape[0] or (bj.size and (bj.min() < 0 or bj.max() >= self.rot_joints.size)):
-            raise FormatError(f"{what}: chart bases do not match the rotation joints")
-        self.bases = np.broadcast_to(np.eye(3), (self.rot_joints.size, 3, 3)).copy()
+        bj = f.ints("basis_joints", 0, R, value=meta.get("basis_joints", []), increasing=True)
+        bq = f.floats("basis_quaternions", 4, bj.size, value=meta.get("basis_quaternions", []))
+        if bj.size and np.abs(np.sqrt(np.einsum("ij,ij->i", bq, bq)) - 1.0).max() > BASIS_TOLERANCE:
+            f.fail("basis_quaternions", f"unit quaternions (norm within {BASIS_TOLERANCE:g} of 1)")
+        if not isinstance(meta["residuals"], bool):
+            f.fail("residuals", "true or false")
+        _informative(f, J)
+        self.bases = np.broadcast_to(np.eye(3), (R, 3, 3)).copy()
         for i, q in zip(bj, bq):
             self.bases[i] = basis_matrix(q)
         self.meta = meta
-        self.rate = nominal_rate(float(meta["frame_time"]))
+        self.frame_time = frame_time
+        self.unit = Unit(unit["name"], float(unit["metres"]))
+        self.rate = nominal_rate(frame_time)
         self.chunk_count = int(self.starts.size)
         self._starts = self.starts.tolist()
-        self._cols = 3 * (self.rot_joints.size + self.tr_joints.size)
+        self._cols = 3 * (R + P)
 
     # -- 5. Chunk payload ----------------------------------------------------------------------
 
@@ -132,13 +304,16 @@ class ClipDecoder:
         """SPEC 5: chunk c's payload, checked against the metadata: (L, keys, refs, key stream,
         residual stream)."""
         what = f"{self.what}, chunk {c}"
-        payload = decompress(frame, what, self._dctx)
+        end = self._starts[c + 1] if c + 1 < len(self._starts) else self.frame_count
+        length = end - self._starts[c]
+        # the largest payload the header's counts allow: 4-byte planes, K + N <= L rows (SPEC 5)
+        limit = 24 + 4 * (length - 1 + 3 * self.rot_joints.size + length * self._cols)
+        payload = decompress(frame, what, self._dctx, limit)
         try:
             L, keys, refs, ks, rs = unpack_chunk(payload, key_rows)
         except CorruptDataError as e:
             raise CorruptDataError(f"{what}: {e}") from None
-        end = self.starts[c + 1] if c + 1 < self.starts.size else self.frame_count
-        if L != end - self.starts[c] or ks.shape[1] != self._cols or refs.size != 3 * self.rot_joints.size:
+        if L != length or ks.shape[1] != self._cols or refs.size != 3 * self.rot_joints.size:
             raise CorruptDataError(f"{what}: sizes do not match the clip's metadata")
         return L, keys, refs, ks, rs
 
@@ -158,7 +333,7 @@ class ClipDecoder:
             ints[:, 0] = d0
             np.cumsum(ints, axis=1, out=ints)
         else:
-            ints = self._lattice_values(L, keys, ks, rs)
+            ints = self._lattice_values(L, keys, ks, rs, c)
         return self._motion(ints, refs, out)
 
     def rows(self, c: int, frame: bytes, rows: Sequence[int]):
@@ -175,12 +350,16 @@ class ClipDecoder:
             weights[0] = 1.0
             ints = ks.T @ weights  # (C, m)
         else:
-            ints = np.ascontiguousarray(self._lattice_values(L, keys, ks, rs)[:, rows])
+            ints = np.ascontiguousarray(self._lattice_values(L, keys, ks, rs, c)[:, rows])
         return self._motion(ints, refs, None, continuous=False)  # pose() picks the hemisphere
 
-    def _lattice_values(self, L, keys, ks, rs):
+    def _lattice_values(self, L, keys, ks, rs, c):
         """SPEC 6.1-6.3: the lattice values n(t) of every frame of the chunk, ``(C, L)``: key
         values, the spline prediction, plus residuals (none in a keyframes-only chunk)."""
+        top = int(np.abs(ks).max()) if ks.size else 0
+        if top * (1 + keys.size * (keys.size + 1) // 2) >= KEY_STREAM_MAX:  # SPEC 7: far from int64 overflow
+            raise CorruptDataError(f"{self.what}, chunk {c}: its key stream integrates past the format's "
+                                   f"range (2**58); the file is corrupt")
         if rs.shape[0] == 0:
             rs = np.zeros((L - keys.size, self._cols), dtype=np.int64)  # keyframes only
         return np.ascontiguousarray(join(ks, rs, keys, L).T)
@@ -260,9 +439,8 @@ class ClipDecoder:
             edges = np.concatenate([bounds, [count]])
             for p in np.nonzero(flips.any(axis=1))[0]:  # only the chunks that flip, per chunk
                 rotations[edges[p] : edges[p + 1], flips[p]] *= -1.0
-        u = self.meta["unit"]
-        return Clip._trusted(self.skeleton, rotations, translations, float(self.meta["frame_time"]),
-                             Unit(u["name"], float(u["metres"])), name=name, unit_guessed=bool(u.get("guessed", False)))
+        return Clip._trusted(self.skeleton, rotations, translations, self.frame_time, self.unit, name=name,
+                             unit_guessed=self.meta["unit"].get("guessed", False))
 
     def pose(self, time: float, chunks: Chunks):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds from the

@@ -9,6 +9,8 @@ where (file, line, clip, joint, frame) and, where there is one, what to do.
     ├── InvalidClipError        arrays that do not make a clip: shapes, NaN, non-unit quaternions
     ├── ParseError              a mocap file that does not parse (carries path and line)
     ├── InputNotFoundError      also a FileNotFoundError: a missing file, or a folder given as one
+    ├── OutputError             also an OSError: an output that cannot be written (a full disk, a
+    │                           read-only folder, another process writing it); it is left as it was
     └── FormatError             a container that is not a mocodec file, or not one we can read
         ├── UnsupportedVersionError   written by a newer mocodec (or a future format version)
         └── CorruptDataError          a checksum or length that does not match: never decoded
@@ -22,6 +24,7 @@ __all__ = [
     "InvalidClipError",
     "ParseError",
     "InputNotFoundError",
+    "OutputError",
     "FormatError",
     "UnsupportedVersionError",
     "CorruptDataError",
@@ -64,6 +67,17 @@ class InputNotFoundError(MocodecError, FileNotFoundError):
         ValueError.__init__(self, message)
 
     def __str__(self) -> str:  # FileNotFoundError would print errno-style text otherwise
+        return ValueError.__str__(self)
+
+
+class OutputError(MocodecError, OSError):
+    """An output that cannot be written; ``path`` names it. The target keeps what it held."""
+
+    def __init__(self, message: str, path: str | None = None):
+        self.path = None if path is None else str(path)
+        ValueError.__init__(self, message)
+
+    def __str__(self) -> str:
         return ValueError.__str__(self)
 
 

@@ -31,7 +31,7 @@ import zstandard
 from .errors import CorruptDataError, FormatError
 
 __all__ = ["FORMAT_VERSION", "ZSTD_LEVEL", "ZSTD_LEVEL_HIGH", "zstd_level", "compress", "decompress",
-           "dictionary_decompressor", "train_dictionary", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
+           "dictionary_decompressor", "train_dictionary", "METADATA_MAX", "parse_json", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
            "pack_chunk", "unpack_chunk", "planes", "zigzag", "unzigzag"]
 
 FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
@@ -73,12 +73,40 @@ def compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
     return _compressor(level).compress(data)
 
 
-def decompress(frame: bytes, what: str, dctx=None) -> bytes:
-    """The content of one zstd frame; ``dctx`` a decompressor with a dictionary (SPEC 3.1)."""
+# What a frame may decompress to (SPEC 7): a metadata frame or a shared skeleton's frame; a
+# chunk's limit follows from its metadata (`decoder.ClipDecoder`), the catalog's from the file.
+METADATA_MAX = 64 << 20
+
+
+def decompress(frame: bytes, what: str, dctx=None, limit: int | None = METADATA_MAX) -> bytes:
+    """The content of one zstd frame, at most ``limit`` bytes (else CorruptDataError, before
+    anything that size is allocated; None: no limit, for frames mocodec has just made itself);
+    ``dctx`` a decompressor with a dictionary (SPEC 3.1).
+
+    A frame's header may state its content size, and zstd would allocate that much: it is
+    checked against ``limit`` first; a frame that does not state it decodes into at most
+    ``limit`` bytes."""
+    if limit is None:
+        try:
+            return (_decompressor() if dctx is None else dctx).decompress(frame)
+        except zstandard.ZstdError as e:
+            raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
+    size = None
     try:
-        return (_decompressor() if dctx is None else dctx).decompress(frame)
+        size = zstandard.frame_content_size(frame)
+        if size > limit:
+            raise CorruptDataError(f"{what}: the zstd frame claims {size:,} bytes, more than the {limit:,} it can hold; "
+                                   f"the file is corrupt (this part is not decoded)")
+        d = _decompressor() if dctx is None else dctx
+        if size >= 0:
+            return d.decompress(frame)
+        out = d.decompress(frame, max_output_size=limit)
     except zstandard.ZstdError as e:
+        if size is not None and size < 0 and "did not decompress full frame" in str(e):
+            raise CorruptDataError(f"{what}: the zstd frame decompresses to more than the {limit:,} bytes it can hold; "
+                                   f"the file is corrupt (this part is not decoded)") from None
         raise CorruptDataError(f"{what}: zstd frame does not decode ({e})") from None
+    return out
 
 
 def dictionary_decompressor(content: bytes, what: str):
@@ -106,7 +134,7 @@ def train_dictionary(stored: list[list[bytes]], level: int, always: bool = False
     flat = [fr for frames in stored for fr in frames]
     every = max(1, -(-sum(len(fr) for fr in flat) * 4 // _DICTIONARY_SAMPLE))  # ~4x raw to stored
     picked = flat[::every]
-    samples = [decompress(fr, "a frame being written") for fr in picked]
+    samples = [decompress(fr, "a frame being written", limit=None) for fr in picked]
     best = None
     for size in DICTIONARY_SIZES:
         try:
@@ -120,7 +148,7 @@ def train_dictionary(stored: list[list[bytes]], level: int, always: bool = False
     if best is None:
         return None
     _, d, c = best
-    out = [[c.compress(decompress(fr, "a frame being written")) for fr in frames] for frames in stored]
+    out = [[c.compress(decompress(fr, "a frame being written", limit=None)) for fr in frames] for frames in stored]
     after = sum(len(fr) for frames in out for fr in frames) + len(compress(d.as_bytes()))
     if after > 0.99 * sum(len(fr) for fr in flat) and not always:
         return None
@@ -167,27 +195,44 @@ def pack_meta(meta: dict) -> bytes:
 
 
 def unpack_meta(data: bytes, what: str) -> dict:
-    """The JSON of a metadata frame with its binary arrays read back as lists (not checked:
-    `decoder.read_meta` checks the fields)."""
-    try:
-        n = int.from_bytes(data[:4], "little")
-        meta = json.loads(data[4 : 4 + n])
-        pos = 4 + n
-        for outer, key in BINARY_ARRAYS:
-            holder = meta.get(outer, {}) if outer else meta
-            if key not in holder or not isinstance(holder[key], dict):
-                continue  # absent (a skeleton frame, or a clip sharing its skeleton), or JSON numbers
-            shape = tuple(holder[key]["shape"])
-            dtype = {"f8": "<f8", "f4": "<f4"}[holder[key].get("dtype", "f8")]
-            count = int(np.prod(shape)) if shape else 1
-            arr = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape)
-            pos += arr.itemsize * count
-            holder[key] = arr.astype(np.float64).tolist()
-    except (ValueError, KeyError, TypeError) as e:
-        raise FormatError(f"{what}: malformed metadata ({e})") from None
+    """The JSON of a metadata frame with its binary arrays read back as lists (SPEC 4; the
+    fields are not checked here: `decoder.read_meta` does that)."""
+    if len(data) < 4 or 4 + int.from_bytes(data[:4], "little") > len(data):
+        raise FormatError(f"{what}: malformed metadata (its JSON length is past its end)")
+    n = int.from_bytes(data[:4], "little")
+    meta = parse_json(data[4 : 4 + n], f"{what}: malformed metadata")
+    if not isinstance(meta, dict):
+        raise FormatError(f"{what}: malformed metadata (its JSON is not an object)")
+    pos = 4 + n
+    for outer, key in BINARY_ARRAYS:
+        holder = meta.get(outer) if outer else meta
+        if not isinstance(holder, dict) or not isinstance(holder.get(key), dict):
+            continue  # absent (a skeleton frame, or a clip sharing its skeleton), or JSON numbers
+        desc = holder[key]
+        shape, dtype = desc.get("shape"), {"f8": "<f8", "f4": "<f4"}.get(desc.get("dtype", "f8"))
+        if (dtype is None or not isinstance(shape, list) or len(shape) > 2
+                or not all(type(d) is int and 0 <= d <= len(data) for d in shape)):
+            raise FormatError(f"{what}: malformed metadata ({key}: a binary array needs a shape of at most two "
+                              f"sizes and a dtype f8 or f4, got {str(desc)[:80]})")
+        count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+        size = np.dtype(dtype).itemsize
+        if count * size > len(data) - pos:
+            raise FormatError(f"{what}: malformed metadata ({key}: its binary values run past the end of the frame)")
+        holder[key] = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape).astype(np.float64).tolist()
+        pos += size * count
     if pos != len(data):
         raise FormatError(f"{what}: metadata has bytes past its end")
     return meta
+
+
+def parse_json(text: bytes, what: str):
+    """JSON from a file: UTF-8, nesting within Python's recursion limit; else FormatError."""
+    try:
+        return json.loads(text.decode("utf-8"))
+    except RecursionError:
+        raise FormatError(f"{what}: its JSON is nested too deeply") from None
+    except (UnicodeDecodeError, ValueError) as e:
+        raise FormatError(f"{what}: its JSON does not parse ({str(e)[:120]})") from None
 
 
 def uncoded_rotations(skeleton, coded) -> np.ndarray:

@@ -28,13 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from ..codec.clip import Clip
-from ..codec.decoder import ClipDecoder, read_skeleton
+from ..codec.decoder import EXPANSION, ClipDecoder, has_control_characters, read_skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
-                             train_dictionary, unpack_meta, zstd_level)
-from .atomic import atomic_path
-from .names import clip_name
+                             parse_json, train_dictionary, unpack_meta, zstd_level)
+from .atomic import atomic_writer, check_output
+from .names import NAME_MAX_BYTES, clip_name, name_problem, shown
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "write_archive", "read_encoded", "Archive", "SUFFIX"]
 
@@ -72,9 +72,12 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
     skeletons and the dictionary), ``"skeletons", "skeleton_count", "dictionary", "catalog"``
     (stored bytes of what the clips share), ``"catalog_crc32", "file_bytes"}``; the file's
     size less all those is HDF5's own structure.
-    """
-    import h5py
 
+    The file is made in memory (libhdf5's core driver), then written with plain file I/O
+    through `atomic.atomic_writer` (and on storage before its name is: a collection's index may
+    name it next): a full disk, a read-only folder or an interrupt is one clean error naming
+    ``path``, and ``path`` keeps what it held before.
+    """
     if not clips:
         raise InvalidParameterError("nothing to write: no clips")
     if names is None:
@@ -83,82 +86,92 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
     elif len(names) != len(clips) or len(set(names)) != len(names) or any(clip_name(n, set()) != n for n in names):
         raise InvalidParameterError(f"{path}: the stored names must be one per clip, unique and safe (names.clip_name), "
                                     f"got {names!r:.200}")
-    with atomic_path(path) as tmp:
-        # 1.10 object headers (the newest that SPEC.md promises readers: no later feature slips in with
-        # a newer libhdf5) and no metadata block aggregation keep a small file small;
-        # fixed-length strings stay in the object header (variable-length ones cost a 4 KiB heap)
-        with h5py.File(tmp, "w", libver=("v110", "v110"), meta_block_size=0) as f:
-            # the root's attributes are written last, once its links exist: 128 bytes less
-            # unused header space in a one-clip file
-            root = {"format": _fixed(FORMAT_NAME), "format_version": np.int64(FORMAT_VERSION), "writer": _fixed(WRITER)}
-            # one configuration in the catalog when every clip shares it (an archive made by
-            # one command), else one per clip
-            configs = {json.dumps(enc.config, sort_keys=True, separators=(",", ":")) for enc in clips}
-            shared = len(configs) == 1
-            # a skeleton that two or more clips share is stored once, in /skeletons
-            skeleton_of = [json.dumps(enc.meta["skeleton"], sort_keys=True) for enc in clips]
-            counts = Counter(skeleton_of) if share_skeletons else Counter()
-            refs = {key: str(n) for n, key in enumerate(k for k, c in counts.items() if c >= 2)}
-            skeleton_bytes = 0
-            if refs:
-                sg = f.create_group("skeletons")
-                for key, ref in refs.items():
-                    frame = compress(pack_meta({"skeleton": json.loads(key)}))
-                    _write_frame(sg, ref, frame)
-                    skeleton_bytes += len(frame)
-            levels = [zstd_level(enc.config["settings"].get("effort")) for enc in clips]
-            stored = []
-            for enc, key, level in zip(clips, skeleton_of, levels):
-                frames = enc.frames
-                if key in refs:
-                    meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
-                    meta["skeleton_ref"] = refs[key]
-                    frames = [compress(pack_meta(meta), level)] + frames[1:]
-                stored.append(frames)
-            # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
-            use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
-            trained = train_dictionary(stored, max(levels), always=dictionary is True) if use else None
-            dictionary_bytes = 0
-            if trained is not None:
-                content, stored = trained
-                frame = compress(content)
-                _write_frame(f, "dictionary", frame)
-                dictionary_bytes = len(frame)
-            # every clip's frames back to back in /frames, and one catalog frame naming each
-            # clip's rows of the index: one dataset for any number of clips (SPEC 2). The
-            # catalog is an attribute of /frames, in the header space HDF5 reserves anyway.
-            entries, rows, parts, offset = [], [], [], 0
-            for enc, frames, name in zip(clips, stored, names):
-                entry = {"name": name, "rows": [len(rows), len(rows) + len(frames)]}
-                if not shared:
-                    entry["config"] = enc.config
-                entries.append(entry)
-                for b, first in zip(frames, enc.first_frames):
-                    rows.append((offset, len(b), zlib.crc32(b), first))
-                    offset += len(b)
-                parts.append(b"".join(frames))
-            catalog = {"clips": entries} | ({"config": clips[0].config} if shared else {})
-            text = json.dumps(catalog, sort_keys=True, separators=(",", ":")).encode("utf-8")
-            index = np.array(rows, dtype="<u8").reshape(-1, 4)
-            frame = compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels))
-            ds = _byte_dataset(f, "frames", parts)
-            ds.attrs["catalog"] = np.frombuffer(frame, dtype=np.uint8)
-            ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
-            for key, value in root.items():
-                f.attrs[key] = value
-        _flush(tmp)  # on storage before its name is (a collection's index may name it next)
-        file_bytes = tmp.stat().st_size
-    return {"names": list(names), "clip_bytes": [len(p) for p in parts], "skeletons": skeleton_bytes,
-            "skeleton_count": len(refs), "dictionary": dictionary_bytes, "catalog": len(frame),
-            "catalog_crc32": zlib.crc32(frame), "file_bytes": file_bytes}
+    check_output(path)  # before the work: a folder that cannot be written, or another writer
+    costs, image = _archive_image(clips, dictionary, list(names), share_skeletons)
+    with atomic_writer(path, "wb") as f:  # flushed and fsynced before the rename
+        f.write(image)
+    return costs | {"file_bytes": len(image)}
 
 
-def _flush(path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+def _archive_image(clips: list[EncodedClip], dictionary: bool | None, names: list[str],
+                   share_skeletons: bool) -> tuple[dict, bytes]:
+    """(what each part costs, `write_archive` less file_bytes; the bytes of the HDF5 file)."""
+    import h5py
+
+    # one configuration in the catalog when every clip shares it (an archive made by
+    # one command), else one per clip
+    configs = {json.dumps(enc.config, sort_keys=True, separators=(",", ":")) for enc in clips}
+    shared = len(configs) == 1
+    # a skeleton that two or more clips share is stored once, in /skeletons
+    skeleton_of = [json.dumps(enc.meta["skeleton"], sort_keys=True) for enc in clips]
+    counts = Counter(skeleton_of) if share_skeletons else Counter()
+    refs = {key: str(n) for n, key in enumerate(k for k, c in counts.items() if c >= 2)}
+    skeleton_frames = {ref: compress(pack_meta({"skeleton": json.loads(key)})) for key, ref in refs.items()}
+    levels = [zstd_level(enc.config["settings"].get("effort")) for enc in clips]
+    stored = []
+    for enc, key, level in zip(clips, skeleton_of, levels):
+        frames = enc.frames
+        if key in refs:
+            meta = {k: v for k, v in enc.meta.items() if k != "skeleton"}
+            meta["skeleton_ref"] = refs[key]
+            frames = [compress(pack_meta(meta), level)] + frames[1:]
+        stored.append(frames)
+    # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
+    use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
+    trained = train_dictionary(stored, max(levels), always=dictionary is True) if use else None
+    dictionary_frame = None
+    if trained is not None:
+        content, stored = trained
+        dictionary_frame = compress(content)
+    for enc, frames in zip(clips, stored):  # SPEC 7.1: what a decoder accepts
+        joint_frames = enc.meta["frame_count"] * len(enc.meta["skeleton"]["names"])
+        if joint_frames > EXPANSION * sum(len(b) for b in frames):
+            raise InvalidParameterError(
+                f"clip {shown(repr(enc.name))}: {joint_frames:,} joint-frames stored in {sum(len(b) for b in frames):,} "
+                f"bytes, more than the format's {EXPANSION:,} a byte (a long constant clip in long chunks): encode it "
+                f"with shorter chunks (--chunk-frames)")
+    # every clip's frames back to back in /frames, and one catalog frame naming each
+    # clip's rows of the index: one dataset for any number of clips (SPEC 2)
+    entries, rows, parts, offset = [], [], [], 0
+    for enc, frames, name in zip(clips, stored, names):
+        entry = {"name": name, "rows": [len(rows), len(rows) + len(frames)]}
+        if not shared:
+            entry["config"] = enc.config
+        entries.append(entry)
+        for b, first in zip(frames, enc.first_frames):
+            rows.append((offset, len(b), zlib.crc32(b), first))
+            offset += len(b)
+        parts.append(b"".join(frames))
+    catalog = {"clips": entries} | ({"config": clips[0].config} if shared else {})
+    text = json.dumps(catalog, sort_keys=True, separators=(",", ":")).encode("utf-8")
+    index = np.array(rows, dtype="<u8").reshape(-1, 4)
+    frame = compress(len(text).to_bytes(4, "little") + text + index.tobytes(), max(levels))
+    # 1.10 object headers (the newest that SPEC.md promises readers: no later feature slips in with
+    # a newer libhdf5) and no metadata block aggregation keep a small file small;
+    # fixed-length strings stay in the object header (variable-length ones cost a 4 KiB heap)
+    with h5py.File("archive.mch5", "w", driver="core", backing_store=False, libver=("v110", "v110"),
+                   meta_block_size=0) as f:
+        if refs:
+            sg = f.create_group("skeletons")
+            for ref, sk in skeleton_frames.items():
+                _write_frame(sg, ref, sk)
+        if dictionary_frame is not None:
+            _write_frame(f, "dictionary", dictionary_frame)
+        # the catalog is an attribute of /frames, in the header space HDF5 reserves anyway
+        ds = _byte_dataset(f, "frames", parts)
+        ds.attrs["catalog"] = np.frombuffer(frame, dtype=np.uint8)
+        ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
+        # the root's attributes are written last, once its links exist: 128 bytes less
+        # unused header space in a one-clip file
+        for key, value in (("format", _fixed(FORMAT_NAME)), ("format_version", np.int64(FORMAT_VERSION)),
+                           ("writer", _fixed(WRITER))):
+            f.attrs[key] = value
+        f.flush()
+        image = f.id.get_file_image()
+    costs = {"names": names, "clip_bytes": [len(p) for p in parts], "skeletons": sum(map(len, skeleton_frames.values())),
+             "skeleton_count": len(refs), "dictionary": 0 if dictionary_frame is None else len(dictionary_frame),
+             "catalog": len(frame), "catalog_crc32": zlib.crc32(frame)}
+    return costs, image
 
 
 def read_encoded(archive: "Archive", name: str) -> EncodedClip:
@@ -166,7 +179,7 @@ def read_encoded(archive: "Archive", name: str) -> EncodedClip:
     output, see `tools.codec_cmd`) as the `EncodedClip` the encoder made: its frames exactly as
     stored. FormatError for a clip whose frames were changed by sharing (a dictionary or a
     shared skeleton): those are not the encoder's bytes."""
-    where = f"{archive.path}: clip {name!r}"
+    where = f"{archive.path}: clip {shown(repr(name))}"
     if archive._dctx is not None:
         raise FormatError(f"{archive.path}: its frames use a zstd dictionary; not a partial output")
     dec = archive.decoder(name)  # checks the metadata
@@ -218,17 +231,20 @@ def _write_frame(group, name: str, frame: bytes) -> None:
     ds.attrs["crc32"] = np.uint64(zlib.crc32(frame))
 
 
-def _read_frame(ds, where: str) -> bytes:
-    """The checked frame of a `_write_frame` dataset (still compressed)."""
-    if "crc32" not in ds.attrs:
-        raise FormatError(f"{where} has no crc32")
-    return _verified(ds[()].tobytes(), int(ds.attrs["crc32"]), where)
-
-
 # -- reading ------------------------------------------------------------------------------------
 
 RAW_CACHE_BYTES = 16 << 20  # stored (compressed) bytes of the clips poses were taken from
 CHUNK_CACHE = 64  # decoded chunks an open file keeps for poses (~250 KB each for 31 joints)
+
+# Limits of SPEC 7 (the metadata's are in codec.layout and codec.decoder)
+CATALOG_JSON_MAX = 64 << 20  # the catalog's JSON
+DICTIONARY_MAX = 16 << 20  # the dictionary, decompressed
+SMALLEST_FRAME = 9  # bytes of the smallest zstd frame: no index row is shorter
+
+
+def clip_name_problem(name) -> str | None:
+    """Why ``name`` cannot be a clip name (SPEC 2.1), or None: `names.name_problem`."""
+    return name_problem(name)
 
 
 @contextmanager
@@ -237,8 +253,10 @@ def _hdf5_errors(path: str):
     h5py as KeyError, OSError or RuntimeError; they become CorruptDataError naming the file."""
     try:
         yield
-    except (KeyError, OSError, RuntimeError) as e:
-        raise CorruptDataError(f"{path}: the file is damaged: HDF5 cannot read part of it ({e}); "
+    except (KeyError, OSError, RuntimeError, ValueError, TypeError) as e:
+        if isinstance(e, (FormatError, InvalidParameterError)):
+            raise
+        raise CorruptDataError(f"{path}: the file is damaged: HDF5 cannot read part of it ({str(e)[:200]}); "
                                f"that part is not decoded") from None
 
 
@@ -248,12 +266,132 @@ def _verified(frame: bytes, crc: int, what: str) -> bytes:
     return frame
 
 
+class _Reader:
+    """The HDF5 objects of one open file, reached only through hard links and only when their
+    bytes are in the file itself (SPEC 2): no external or soft link, no external raw storage,
+    no virtual dataset, no filter; no dataset or attribute larger than the file."""
+
+    def __init__(self, path: str, file):
+        import h5py
+
+        self.h5py = h5py
+        self.path, self.file = path, file
+        self.size = os.fstat(file.id.get_vfd_handle()).st_size if _has_vfd_handle(file) else os.path.getsize(path)
+
+    def child(self, group, name: str, kind: str, where: str):
+        """``group/name`` (a dataset or a group, ``kind``), None when there is no such link."""
+        h5py = self.h5py
+        key = name.encode("utf-8")
+        if not group.id.links.exists(key):
+            return None
+        link = group.id.links.get_info(key).type
+        if link != h5py.h5l.TYPE_HARD:
+            how = {h5py.h5l.TYPE_SOFT: "a soft link", h5py.h5l.TYPE_EXTERNAL: "an external link (to another file)"}.get(
+                link, "a user-defined link")
+            raise FormatError(f"{self.path}: {where} is {how}; a mocodec file is read from its own bytes only, "
+                              f"through hard links (refusing to follow it)")
+        oid = h5py.h5o.open(group.id, key)
+        got = h5py.h5i.get_type(oid)
+        if kind == "group":
+            if got != h5py.h5i.GROUP:
+                raise FormatError(f"{self.path}: {where} is not a group")
+            return h5py.Group(oid)
+        if got != h5py.h5i.DATASET:
+            raise FormatError(f"{self.path}: {where} is not a dataset")
+        return self.bytes_dataset(h5py.Dataset(oid), where)
+
+    def bytes_dataset(self, ds, where: str):
+        """``ds`` when it is a 1-D uint8 dataset whose bytes are in this file (SPEC 2, 7)."""
+        h5py = self.h5py
+        if ds.dtype != np.uint8 or ds.ndim != 1:
+            raise FormatError(f"{self.path}: {where} is not a 1-D uint8 dataset ({ds.dtype}, {ds.ndim}-D)")
+        dcpl = ds.id.get_create_plist()
+        layout = dcpl.get_layout()
+        if layout == h5py.h5d.VIRTUAL:
+            raise FormatError(f"{self.path}: {where} is a virtual dataset, its bytes outside the file (in "
+                              f"{shown(dcpl.get_virtual_filename(0)) if dcpl.get_virtual_count() else 'other files'}); "
+                              f"a mocodec file is read from its own bytes only")
+        if layout not in (h5py.h5d.COMPACT, h5py.h5d.CONTIGUOUS, h5py.h5d.CHUNKED):
+            raise FormatError(f"{self.path}: {where} has an HDF5 storage layout mocodec does not read")
+        if dcpl.get_external_count():
+            name = dcpl.get_external(0)[0]
+            raise FormatError(f"{self.path}: {where} keeps its bytes outside the file (HDF5 external storage in "
+                              f"{shown(name.decode('utf-8', 'replace') if isinstance(name, bytes) else name)}); "
+                              f"a mocodec file is read from its own bytes only")
+        if dcpl.get_nfilters():
+            raise FormatError(f"{self.path}: {where} has an HDF5 filter ({shown(dcpl.get_filter(0)[3])}); "
+                              f"mocodec files use none (their frames are zstd already)")
+        if ds.shape[0] > self.size:
+            raise CorruptDataError(f"{self.path}: {where} claims {ds.shape[0]:,} bytes, larger than the file "
+                                   f"({self.size:,} bytes); the file is corrupt")
+        return ds
+
+    def attribute(self, obj, name: str, where: str, limit: int):
+        """The attribute ``name`` of ``obj``, or None; FormatError when it would take more than
+        ``limit`` bytes (checked before it is read)."""
+        h5py = self.h5py
+        key = name.encode("utf-8")
+        if not h5py.h5a.exists(obj.id, key):
+            return None
+        aid = h5py.h5a.open(obj.id, key)
+        count = int(np.prod(aid.shape, dtype=np.int64)) if aid.shape else 1
+        if aid.get_storage_size() > limit or count * max(1, aid.dtype.itemsize) > limit:
+            raise FormatError(f"{self.path}: {where} attribute {name} is larger than it can be ({limit:,} bytes at most)")
+        return obj.attrs[name]
+
+    def integer(self, obj, name: str, where: str):
+        """An integer scalar attribute (a CRC, the format version), or None."""
+        value = self.attribute(obj, name, where, 64)
+        if value is None:
+            return None
+        a = np.asarray(value)
+        if a.shape != () or not np.issubdtype(a.dtype, np.integer):
+            raise FormatError(f"{self.path}: {where} attribute {name} must be an integer, got {shown(repr(value), 60)}")
+        return int(a)
+
+    def frame(self, ds, where: str, limit: int | None = None) -> bytes:
+        """The checked frame of a `_write_frame` dataset (still compressed)."""
+        crc = self.integer(ds, "crc32", where)
+        if crc is None:
+            raise FormatError(f"{where} has no crc32")
+        return _verified(ds[()].tobytes(), crc, where)
+
+
+def _has_vfd_handle(file) -> bool:
+    try:
+        file.id.get_vfd_handle()
+        return True
+    except Exception:  # noqa: BLE001 - a driver without a file descriptor: use the path
+        return False
+
+
+def _check_rows(where: str, clip_rows: list, index: np.ndarray, size: int) -> None:
+    """SPEC 2.1: the clips' rows of the index do not overlap, nor do the bytes their frames
+    name in /frames, and every frame is at least as long as the smallest zstd frame: so the
+    bytes a clip stores are its own, and a clip's size bounds what it decodes to (SPEC 7)."""
+    spans = np.array(sorted(clip_rows), dtype=np.int64).reshape(-1, 2)
+    if (spans[1:, 0] < spans[:-1, 1]).any():
+        raise FormatError(f"{where} is malformed: two clips' rows overlap")
+    rows = np.concatenate([np.arange(a, b) for a, b in spans])
+    off, length = index[rows, 0], index[rows, 1]
+    if (length < SMALLEST_FRAME).any():
+        raise CorruptDataError(f"{where}: a frame is {int(length.min())} bytes long, shorter than any zstd frame; "
+                               f"the file is corrupt")
+    inside = (off <= size) & (length <= size)  # others lie past the end: their clip is truncated (`_dataset`)
+    off, end = off[inside].astype(np.int64), (off[inside] + length[inside]).astype(np.int64)
+    off, end = off[end <= size], end[end <= size]
+    order = np.argsort(off, kind="stable")
+    if (end[order][:-1] > off[order][1:]).any():
+        raise FormatError(f"{where} is malformed: two frames of its index overlap in /frames")
+
+
 class Archive:
     """A mocodec file open for reading: ``with Archive(path) as a: clip = a.decode(a.names[0])``;
     for a collection folder, a `collection.Collection`, which reads the same way.
 
-    Opening checks the format name and version; every frame's CRC-32 is checked before it is
-    decompressed. Decoded chunks of the last few clips are cached for `pose`.
+    Opening checks the format name and version and the catalog (SPEC 2, 7); every frame's CRC-32
+    is checked before it is decompressed, and every HDF5 object is checked to hold its bytes in
+    the file itself before it is read. Decoded chunks of the last few clips are cached for `pose`.
     """
 
     def __new__(cls, path, *args, **kwargs):
@@ -272,13 +410,18 @@ class Archive:
             raise InputNotFoundError(f"{p}: no such file", str(p))
         if p.is_dir():
             raise InputNotFoundError(f"{p}: is a folder, expected a file", str(p))
+        if not p.is_file():  # a FIFO or a device would block or never end
+            raise InputNotFoundError(f"{p}: is not a regular file", str(p))
         self.path = str(p)
         try:
-            self._file = h5py.File(p, "r")
+            # libhdf5 never follows an external link here (`_Reader.child` refuses every link
+            # that is not a hard one before it is traversed; the link access list is not used)
+            self._file = h5py.File(p, "r", locking=False)
         except OSError as e:
-            raise FormatError(f"{p}: not a mocodec file (not HDF5, or truncated: {e})") from None
+            raise FormatError(f"{p}: not a mocodec file (not HDF5, or truncated: {str(e)[:200]})") from None
         try:
             with _hdf5_errors(self.path):
+                self._h5 = _Reader(self.path, self._file)
                 self._open()
         except BaseException:
             self._file.close()
@@ -292,22 +435,32 @@ class Archive:
 
     def _open(self):
         """Check the format name and version, read the catalog and the dictionary."""
-        attrs = self._file.attrs
-        name = _text(attrs["format"]) if "format" in attrs else None
+        h5, root = self._h5, self._file
+        try:
+            raw = h5.attribute(root, "format", "the root's", 1024)
+        except FormatError:
+            raise FormatError(f"{self.path}: not a mocodec file (its format attribute is longer than 1,024 bytes)") from None
+        try:
+            name = None if raw is None else _text(raw)
+        except UnicodeDecodeError:
+            name = repr(raw)
         if name != FORMAT_NAME:
-            raise FormatError(f"{self.path}: not a mocodec file (format attribute is {name!r})")
-        version = attrs.get("format_version")
-        if version is None or not np.issubdtype(np.asarray(version).dtype, np.integer):
+            raise FormatError(f"{self.path}: not a mocodec file (format attribute is {shown(repr(name), 60)})")
+        try:
+            version = h5.integer(root, "format_version", "the root's")
+        except FormatError:
+            raise FormatError(f"{self.path}: no valid format_version (it must be an integer scalar)") from None
+        if version is None:
             raise FormatError(f"{self.path}: no valid format_version")
-        if int(version) > FORMAT_VERSION or int(version) < 1:
+        if version > FORMAT_VERSION or version < 1:
             raise UnsupportedVersionError(
-                f"{self.path}: format version {int(version)}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
+                f"{self.path}: format version {version}; this mocodec reads version {FORMAT_VERSION} (upgrade mocodec)"
             )
-        if "frames" not in self._file:
+        frames = h5.child(root, "frames", "dataset", "/frames")
+        if frames is None:
             raise FormatError(f"{self.path}: missing the /frames dataset (an incomplete or damaged file)")
-        for key in ("catalog", "catalog_crc32"):
-            if key not in self._file["frames"].attrs:
-                raise FormatError(f"{self.path}: /frames has no {key} attribute (an incomplete or damaged file)")
+        self._frames = frames
+        self._size = int(frames.shape[0])
         self._entries, self._index, self._config = self._catalog()
         self.names = list(self._entries)
         self._dctx = self._dictionary()
@@ -323,52 +476,63 @@ class Archive:
 
     def _catalog(self):
         """({clip name: its entry} in stored order, the index (F, 4), the shared config or
-        None), checked (SPEC 2)."""
+        None), checked (SPEC 2.1, 7)."""
         where = f"{self.path}: the catalog"
-        attrs = self._file["frames"].attrs
-        raw, crc = np.asarray(attrs["catalog"]), np.asarray(attrs["catalog_crc32"])
-        if raw.dtype != np.uint8 or raw.ndim != 1 or not np.issubdtype(crc.dtype, np.integer) or crc.ndim:
+        h5, ds = self._h5, self._frames
+        raw = h5.attribute(ds, "catalog", "/frames", h5.size)
+        crc = None if raw is None else h5.integer(ds, "catalog_crc32", "/frames")
+        for key, value in (("catalog", raw), ("catalog_crc32", crc)):
+            if value is None:
+                raise FormatError(f"{self.path}: /frames has no {key} attribute (an incomplete or damaged file)")
+        raw = np.asarray(raw)
+        if raw.dtype != np.uint8 or raw.ndim != 1:
             raise FormatError(f"{where} is malformed: catalog must be 1-D uint8 and catalog_crc32 an integer")
-        data = decompress(_verified(raw.tobytes(), int(crc), where), where)
+        # JSON, then at most one 32-byte row per smallest frame of /frames (rows do not overlap)
+        limit = 4 + CATALOG_JSON_MAX + 32 * (self._size // SMALLEST_FRAME)
+        data = decompress(_verified(raw.tobytes(), crc, where), where, limit=limit)
         self.catalog_bytes = int(raw.size)  # stored, compressed
-        self.catalog_crc32 = int(crc)  # what a collection's index records of this file
+        self.catalog_crc32 = crc  # what a collection's index records of this file
         n = int.from_bytes(data[:4], "little")
-        if len(data) < 4 + n or (len(data) - 4 - n) % 32:
+        if len(data) < 4 or len(data) < 4 + n or (len(data) - 4 - n) % 32:
             raise FormatError(f"{where} is malformed: its index is not whole rows of 4 u64")
-        try:
-            catalog = json.loads(data[4 : 4 + n].decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise FormatError(f"{where} is malformed: its JSON does not parse ({e})") from None
+        if n > CATALOG_JSON_MAX:
+            raise FormatError(f"{where} is malformed: its JSON is longer than {CATALOG_JSON_MAX:,} bytes")
+        catalog = parse_json(data[4 : 4 + n], f"{where} is malformed")
         index = np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
         clips = catalog.get("clips") if isinstance(catalog, dict) else None
         entries: dict = {}
         for e in clips if isinstance(clips, list) and clips else [None]:
-            ok = isinstance(e, dict) and isinstance(e.get("name"), str) and e["name"] not in entries
+            ok = isinstance(e, dict) and "name" in e
+            problem = clip_name_problem(e["name"]) if ok else None
+            if problem:
+                raise FormatError(f"{where} is malformed: clip name {shown(repr(e['name']), 60)} is not allowed: {problem}")
+            ok = ok and e["name"] not in entries
             rows = e.get("rows") if ok else None
             if not (isinstance(rows, list) and len(rows) == 2 and all(type(r) is int for r in rows)
                     and 0 <= rows[0] and rows[0] + 2 <= rows[1] <= index.shape[0]):
                 raise FormatError(f"{where} is malformed: each clip needs a unique name and rows [a, b] "
-                                  f"with 0 <= a, a + 2 <= b <= {index.shape[0]} (entry {e!r:.200})")
+                                  f"with 0 <= a, a + 2 <= b <= {index.shape[0]} (entry {shown(repr(e), 120)})")
+            if "config" in e and not isinstance(e["config"], dict):
+                raise FormatError(f"{where} is malformed: clip {shown(repr(e['name']))}'s config must be an object")
             entries[e["name"]] = e
-        if self._file["frames"].ndim != 1:
-            raise FormatError(f"{self.path}: /frames is not a 1-D dataset")
+        if "config" in catalog and not isinstance(catalog["config"], dict):
+            raise FormatError(f"{where} is malformed: its config must be an object, got {shown(repr(catalog['config']), 40)}")
+        _check_rows(where, [e["rows"] for e in entries.values()], index, self._size)
         return entries, index, catalog.get("config")
-
     def _dataset(self, name: str):
         """(/frames, the clip's index rows, /frames' length), checked once."""
         hit = self._datasets.get(name)
         if hit is not None:
             return hit
         if name not in self._entries:
-            raise InvalidParameterError(f"{self.path}: no clip named {name!r}; it holds {', '.join(self.names[:10])}")
+            raise InvalidParameterError(f"{self.path}: no clip named {shown(repr(name))}; it holds "
+                                        f"{', '.join(shown(n) for n in self.names[:10])}")
         a, b = self._entries[name]["rows"]
-        with _hdf5_errors(self.path):
-            ds = self._file["frames"]
-            size = ds.shape[0]
         index = self._index[a:b]
-        if int((index[:, 0] + index[:, 1]).max()) > size:
-            raise CorruptDataError(f"{self.path}: clip {name!r} is truncated (its index points past /frames)")
-        self._datasets[name] = (ds, index, size)
+        size = self._size
+        if (index[:, 0] > size).any() or (index[:, 1] > size).any() or int((index[:, 0] + index[:, 1]).max()) > size:
+            raise CorruptDataError(f"{self.path}: clip {shown(repr(name))} is truncated (its index points past /frames)")
+        self._datasets[name] = (self._frames, index, size)
         return self._datasets[name]
 
     def _frame(self, name: str, row: int, block: tuple[int, bytes] | None = None) -> bytes:
@@ -376,7 +540,7 @@ class Archive:
         bytes)`` when the caller has already read the span that holds it."""
         ds, index, size = self._dataset(name)
         off, length, crc, _ = (int(x) for x in index[row])
-        what = f"{self.path}: clip {name!r}" + (" metadata" if row == 0 else f", chunk {row - 1}")
+        what = f"{self.path}: clip {shown(repr(name))}" + (" metadata" if row == 0 else f", chunk {row - 1}")
         if off + length > size:
             raise CorruptDataError(f"{what}: the frame lies past the end of the data (truncated file?)")
         if block is None:
@@ -416,9 +580,10 @@ class Archive:
         """The clip's `ClipDecoder` (made once): decode its chunks with ``self._frame``'s bytes."""
         dec = self._decoders.get(name)
         if dec is None:
-            what = f"{self.path}: clip {name!r}"
-            dec = ClipDecoder(self._frame(name, 0), self._shared_skeleton, self._dctx, what)
+            what = f"{self.path}: clip {shown(repr(name))}"
             _, index, _ = self._dataset(name)
+            dec = ClipDecoder(self._frame(name, 0), self._shared_skeleton, self._dctx, what,
+                              stored_bytes=int(index[:, 1].sum()))
             if index.shape[0] != dec.chunk_count + 1:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.chunk_count}")
             self._decoders[name] = dec
@@ -426,18 +591,22 @@ class Archive:
 
     def shared_bytes(self) -> dict:
         """Stored bytes the clips share: ``{"skeletons": ..., "dictionary": ...}``."""
-        f = self._file
+        h5 = self._h5
         with _hdf5_errors(self.path):
-            return {"skeletons": sum(int(ds.size) for ds in f.get("skeletons", {}).values()),
-                    "dictionary": int(f["dictionary"].size) if "dictionary" in f else 0}
+            group = h5.child(self._file, "skeletons", "group", "/skeletons")
+            skeletons = 0
+            for ref in (group.keys() if group is not None else ()):
+                skeletons += int(h5.child(group, ref, "dataset", f"/skeletons/{shown(ref)}").shape[0])
+            ds = h5.child(self._file, "dictionary", "dataset", "/dictionary")
+            return {"skeletons": skeletons, "dictionary": 0 if ds is None else int(ds.shape[0])}
 
     def _dictionary(self):
         """A decompressor with the file's zstd dictionary (SPEC 3.1), or None (the default one)."""
-        ds = self._file.get("dictionary")
+        ds = self._h5.child(self._file, "dictionary", "dataset", "/dictionary")
         if ds is None:
             return None
         where = f"{self.path}: the zstd dictionary"
-        return dictionary_decompressor(decompress(_read_frame(ds, where), where), where)
+        return dictionary_decompressor(decompress(self._h5.frame(ds, where), where, limit=DICTIONARY_MAX), where)
 
     def _shared_skeleton(self, ref: str) -> dict | None:
         """A skeleton stored once in /skeletons for the clips that share it (checked, cached),
@@ -445,12 +614,14 @@ class Archive:
         hit = self._skeletons.get(ref)
         if hit is not None:
             return hit
+        h5 = self._h5
+        where = f"{self.path}: skeleton {shown(repr(ref))}"
         with _hdf5_errors(self.path):
-            group = self._file.get("skeletons")
-            if group is None or ref not in group:
+            group = h5.child(self._file, "skeletons", "group", "/skeletons")
+            ds = None if group is None or clip_name_problem(ref) else h5.child(group, ref, "dataset", f"/skeletons/{shown(ref)}")
+            if ds is None:
                 return None
-            where = f"{self.path}: skeleton {ref!r}"
-            frame = _read_frame(group[ref], where)
+            frame = h5.frame(ds, where)
         self._skeletons[ref] = read_skeleton(frame, where)
         return self._skeletons[ref]
 

@@ -80,42 +80,120 @@ def _hamilton(a, b):
                      aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
 
 
-def _catalog(f):
-    """SPEC 2: the catalog's JSON and its index (F, 4)."""
-    raw = np.asarray(f["frames"].attrs["catalog"], dtype=np.uint8).tobytes()
-    if zlib.crc32(raw) != int(f["frames"].attrs["catalog_crc32"]):
+MiB = 1 << 20
+
+
+def _inflate(raw: bytes, limit: int, dctx=None) -> bytes:
+    """SPEC 7.1: one Zstandard frame of at most ``limit`` bytes, refused before allocating more."""
+    size = zstandard.frame_content_size(raw)
+    if size > limit:
+        raise SpecError("frame over its limit")
+    d = dctx or zstandard.ZstdDecompressor()
+    return d.decompress(raw) if size >= 0 else d.decompress(raw, max_output_size=limit)
+
+
+def _own_dataset(f, group, name: str, file_size: int):
+    """SPEC 2: a 1-D uint8 dataset reached by a hard link, its bytes in the file, no filter."""
+    key = name.encode()
+    if not group.id.links.exists(key):
+        return None
+    if group.id.links.get_info(key).type != h5py.h5l.TYPE_HARD:
+        raise SpecError("not a hard link")
+    obj = group[name]
+    if isinstance(obj, h5py.Group):
+        return obj
+    plist = obj.id.get_create_plist()
+    if (plist.get_layout() not in (h5py.h5d.COMPACT, h5py.h5d.CONTIGUOUS, h5py.h5d.CHUNKED) or plist.get_external_count()
+            or plist.get_nfilters()):
+        raise SpecError("bytes outside the file, or a filter")
+    if obj.dtype != np.uint8 or len(obj.shape) != 1 or obj.shape[0] > file_size:
+        raise SpecError("not 1-D uint8 within the file")
+    return obj
+
+
+def _small_attr(obj, name: str, limit: int):
+    aid = h5py.h5a.open(obj.id, name.encode())
+    if aid.get_storage_size() > limit:
+        raise SpecError("attribute too large")
+    return obj.attrs[name]
+
+
+def _json(text: bytes):
+    try:
+        return json.loads(text.decode("utf-8"))
+    except RecursionError:
+        raise SpecError("JSON nested too deeply") from None
+
+
+def _name_ok(name) -> bool:
+    """SPEC 2.1's clip name rules."""
+    import unicodedata
+
+    return (isinstance(name, str) and 1 <= len(name.encode("utf-8", "surrogatepass")) <= 200 and "/" not in name
+            and "\\" not in name and name not in (".", "..")
+            and not any(unicodedata.category(c) in ("Cc", "Cf", "Cs", "Zl", "Zp") for c in name))
+
+
+def _catalog(f, frames_len: int, file_size: int):
+    """SPEC 2: the catalog's JSON and its index (F, 4), checked."""
+    raw = np.asarray(_small_attr(f["frames"], "catalog", file_size), dtype=np.uint8).tobytes()
+    crc = np.asarray(_small_attr(f["frames"], "catalog_crc32", 64))
+    if crc.shape != () or zlib.crc32(raw) != int(crc):
         raise SpecError("catalog crc")
-    data = zstandard.ZstdDecompressor().decompress(raw)
+    data = _inflate(raw, 4 + 64 * MiB + 32 * (frames_len // 9))
     n = struct.unpack_from("<I", data, 0)[0]
     if (len(data) - 4 - n) % 32:
         raise SpecError("catalog index")
-    return json.loads(data[4 : 4 + n]), np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
+    catalog = _json(data[4 : 4 + n])
+    index = np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
+    spans, names = [], set()
+    for e in catalog["clips"]:
+        a, b = e["rows"]
+        if not _name_ok(e["name"]) or e["name"] in names or not (0 <= a and a + 2 <= b <= len(index)):
+            raise SpecError("clip entry")
+        if not isinstance(e.get("config", {}), dict):
+            raise SpecError("clip config")
+        names.add(e["name"])
+        spans.append((a, b))
+    if not isinstance(catalog.get("config", {}), dict):
+        raise SpecError("config")
+    spans.sort()
+    if any(spans[i][1] > spans[i + 1][0] for i in range(len(spans) - 1)):
+        raise SpecError("clips overlap")
+    rows = sorted((int(index[r, 0]), int(index[r, 1])) for a, b in spans for r in range(a, b))
+    if any(length < 9 for _, length in rows):
+        raise SpecError("frame shorter than any zstd frame")
+    inside = [(o, o + n) for o, n in rows if o + n <= frames_len]
+    if any(inside[i][1] > inside[i + 1][0] for i in range(len(inside) - 1)):
+        raise SpecError("frames overlap")
+    return catalog, index
 
 
-def _frame(ds, rows, row, dctx):
+def _frame(ds, rows, row, dctx, limit):
     off, length, crc, _ = (int(v) for v in rows[row])
     if off + length > ds.shape[0]:
         raise SpecError("truncated")
     raw = ds[off : off + length].tobytes()
     if zlib.crc32(raw) != crc:
         raise SpecError("crc")
-    return dctx.decompress(raw)
+    return _inflate(raw, limit, dctx)
 
 
-def _decompressor(f):
+def _decompressor(f, file_size):
     """SPEC 3.1: the file's dictionary, if it has one."""
-    if "dictionary" not in f:
+    ds = _own_dataset(f, f, "dictionary", file_size)
+    if ds is None:
         return zstandard.ZstdDecompressor()
-    raw = f["dictionary"][()].tobytes()
-    if zlib.crc32(raw) != int(f["dictionary"].attrs["crc32"]):
+    raw = ds[()].tobytes()
+    if zlib.crc32(raw) != int(_small_attr(ds, "crc32", 64)):
         raise SpecError("dictionary crc")
-    content = zstandard.ZstdDecompressor().decompress(raw)
+    content = _inflate(raw, 16 * MiB)
     return zstandard.ZstdDecompressor(dict_data=zstandard.ZstdCompressionDict(content))
 
 
 def _metadata(data):
     n = struct.unpack_from("<I", data, 0)[0]
-    meta = json.loads(data[4 : 4 + n])
+    meta = _json(data[4 : 4 + n])
     pos = 4 + n
     for outer, key in (("skeleton", "offsets"), ("skeleton", "end_site_offsets"), (None, "rotation_steps"),
                        (None, "translation_steps"), (None, "constant_rotations"), (None, "constant_translations"),
@@ -132,11 +210,65 @@ def _metadata(data):
         shape = tuple(holder[key]["shape"])
         dtype = "<f4" if holder[key].get("dtype") == "f4" else "<f8"
         count = int(np.prod(shape))
+        if count < 0 or pos + count * np.dtype(dtype).itemsize > len(data):
+            raise SpecError("binary array past the end")
         holder[key] = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape).astype(np.float64)
         pos += np.dtype(dtype).itemsize * count
     if pos != len(data):
         raise SpecError("metadata length")
     return meta
+
+
+def _check_meta(meta, stored_bytes: int):
+    """SPEC 4's types and ranges, and SPEC 7.1's expansion limit."""
+    import unicodedata
+
+    def is_int(v, lo, hi):
+        return type(v) is int and lo <= v <= hi
+
+    def ints(v, lo, hi, increasing=False):
+        ok = isinstance(v, list) and all(is_int(x, lo, hi) for x in v)
+        return ok and (not increasing or all(v[i] < v[i + 1] for i in range(len(v) - 1)))
+
+    def finite(a):
+        return np.isfinite(np.asarray(a, dtype=np.float64)).all()
+
+    def clean(t):
+        return isinstance(t, str) and not any(unicodedata.category(c) in ("Cc", "Cf", "Cs", "Zl", "Zp") for c in t)
+
+    sk = meta["skeleton"]
+    J = len(sk["names"])
+    T = meta["frame_count"]
+    ft = meta["frame_time"]
+    unit = meta["unit"]
+    checks = [
+        is_int(T, 1, 2**31 - 1) and T * J <= 4096 * stored_bytes,
+        type(ft) in (int, float) and np.isfinite(ft) and ft > 0 and np.isfinite(1 / ft),
+        isinstance(unit, dict) and clean(unit.get("name")) and 0 < len(unit["name"]) <= 64
+        and type(unit.get("metres")) in (int, float) and np.isfinite(unit["metres"]) and unit["metres"] > 0,
+        all(clean(n) and 0 < len(n) <= 256 for n in sk["names"]),
+        ints(sk["parents"], -1, J - 1) and len(sk["parents"]) == J and all(p < j for j, p in enumerate(sk["parents"])),
+        np.shape(sk["offsets"]) == (J, 3) and finite(sk["offsets"]),
+        ints(sk["end_site_parents"], 0, J - 1) and np.shape(sk["end_site_offsets"]) == (len(sk["end_site_parents"]), 3),
+        ints(meta["rotation_joints"], 0, J - 1, True) and ints(meta["translation_joints"], 0, J - 1, True),
+        ints(meta["chunk_starts"], 0, T - 1, True) and meta["chunk_starts"][:1] == [0],
+        ints(meta.get("basis_joints", []), 0, len(meta["rotation_joints"]) - 1, True),
+        isinstance(meta["residuals"], bool),
+        all(isinstance(c, list) and all(x in ("Xrotation", "Yrotation", "Zrotation", "Xposition", "Yposition", "Zposition")
+                                        for x in c) for c in sk["channels"]) and len(sk["channels"]) == J,
+        is_int(meta.get("keyframe_count", 0), 0, 2**31),
+        isinstance(meta.get("source", {}), dict),
+    ]
+    if not all(checks):
+        raise SpecError(f"metadata field out of range (check {checks.index(False)})")
+    rs, ts = np.asarray(meta["rotation_steps"], float), np.asarray(meta["translation_steps"], float)
+    cr = np.asarray(meta["constant_rotations"], float).reshape(-1, 4)
+    bq = np.asarray(meta.get("basis_quaternions", []), float).reshape(-1, 4)
+    if not (finite(rs) and ((rs > 0) & (rs <= 1)).all() and finite(ts) and ((ts > 0) & (ts <= 1e30)).all()
+            and finite(cr) and (np.abs(np.linalg.norm(cr, axis=1) - 1) <= 1e-6).all()
+            and finite(meta["constant_translations"])
+            and finite(bq) and (np.abs(np.linalg.norm(bq, axis=1) - 1) <= 1e-3).all()):
+        raise SpecError("steps or constants out of range")
 
 
 def decode_collection(folder) -> dict:
@@ -165,7 +297,7 @@ def decode_collection(folder) -> dict:
             raise SpecError("shard file name")
         files.add(name)
         for c in s["clips"]:
-            if not c or "/" in c or "\\" in c or ".." in c or any(ord(x) < 32 or ord(x) == 127 for x in c) or c in out:
+            if not _name_ok(c) or c in out:
                 raise SpecError("clip name")
             out[c] = None
         path = os.path.realpath(os.path.join(folder, name))
@@ -175,10 +307,10 @@ def decode_collection(folder) -> dict:
             raise SpecError("shard missing")
         if os.path.getsize(path) != s["bytes"]:
             raise SpecError("shard size")
+        clips = decode_file(path)  # checks the shard first (SPEC 2): only then is its catalog CRC read
         with h5py.File(path, "r") as f:
             if int(f["frames"].attrs["catalog_crc32"]) != s["catalog_crc32"]:
                 raise SpecError("shard catalog crc")
-        clips = decode_file(path)
         if list(clips) != s["clips"]:
             raise SpecError("shard clips")
         out.update(clips)
@@ -192,24 +324,32 @@ def decode_file(path) -> dict:
     if os.path.isdir(path):
         return decode_collection(path)
     out = {}
+    file_size = os.path.getsize(path)
     with h5py.File(path, "r") as f:
-        if _text(f.attrs["format"]) != "mocodec":
+        if _text(_small_attr(f, "format", 1024)) != "mocodec":
             raise SpecError("format")
-        if int(f.attrs["format_version"]) != 1:
+        version = np.asarray(_small_attr(f, "format_version", 64))
+        if version.shape != () or version.dtype.kind not in "iu" or int(version) != 1:
             raise SpecError("version")
-        dctx = _decompressor(f)
-        catalog, index = _catalog(f)
-        ds = f["frames"]
+        ds = _own_dataset(f, f, "frames", file_size)
+        if ds is None:
+            raise SpecError("no /frames")
+        dctx = _decompressor(f, file_size)
+        catalog, index = _catalog(f, ds.shape[0], file_size)
         for entry in catalog["clips"]:
             name = entry["name"]
             rows = index[entry["rows"][0] : entry["rows"][1]]
-            meta = _metadata(_frame(ds, rows, 0, dctx))
+            meta = _metadata(_frame(ds, rows, 0, dctx, 64 * MiB))
             if "skeleton_ref" in meta:  # SPEC 4.1
-                sds = f["skeletons"][meta["skeleton_ref"]]
+                group = _own_dataset(f, f, "skeletons", file_size)
+                sds = None if group is None else _own_dataset(f, group, meta["skeleton_ref"], file_size)
+                if sds is None:
+                    raise SpecError("no such skeleton")
                 raw = sds[()].tobytes()
-                if zlib.crc32(raw) != int(sds.attrs["crc32"]):
+                if zlib.crc32(raw) != int(_small_attr(sds, "crc32", 64)):
                     raise SpecError("skeleton crc")
-                meta["skeleton"] = _metadata(zstandard.ZstdDecompressor().decompress(raw))["skeleton"]
+                meta["skeleton"] = _metadata(_inflate(raw, 64 * MiB))["skeleton"]
+            _check_meta(meta, int(rows[:, 1].sum()))
             sk = meta["skeleton"]
             J = len(sk["names"])
             T = meta["frame_count"]
@@ -225,7 +365,8 @@ def decode_file(path) -> dict:
             tr[:, uncoded_t] = meta["constant_translations"]
             starts = meta["chunk_starts"] + [T]
             for c in range(len(starts) - 1):
-                buf = _frame(ds, rows, c + 1, dctx)
+                L = starts[c + 1] - starts[c]
+                buf = _frame(ds, rows, c + 1, dctx, 24 + 4 * (L - 1 + 3 * R + L * 3 * (R + P)))
                 L, K, N, C, A = struct.unpack_from("<5I", buf, 0)
                 pos = 20
                 gaps, pos = _planes(buf, pos, K - 1, 1)
@@ -233,6 +374,8 @@ def decode_file(path) -> dict:
                 refs, pos = _planes(buf, pos, 1, A)
                 d, pos = _planes(buf, pos, K, C)
                 r, pos = _planes(buf, pos, N, C) if N else (None, pos)
+                if d.size and int(np.abs(d).max()) * (1 + K * (K + 1) // 2) >= 2**58:  # SPEC 7.1
+                    raise SpecError("key stream past its limit")
                 if pos != len(buf) or L != starts[c + 1] - starts[c] or C != 3 * R + 3 * P:
                     raise SpecError("chunk")
                 v = np.zeros_like(d)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zstandard
 
 from mocodec.codec import errors
 from mocodec.formats.bvh import read_bvh
@@ -77,8 +78,8 @@ def test_invalid_vector_is_rejected(name):
     with pytest.raises(spec_decoder.SpecError if name != "truncated.mch5" and name != "not_hdf5.mch5" else OSError):
         try:
             spec_decoder.decode_file(VECTORS / "invalid" / name)
-        except (KeyError, ValueError, TypeError) as e:  # the minimal decoder's own way of failing
-            raise spec_decoder.SpecError(str(e)) from None
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError, zstandard.ZstdError) as e:
+            raise spec_decoder.SpecError(str(e)) from None  # the minimal decoder's own ways of refusing
 
 
 def test_format_version_is_what_the_spec_says():

@@ -15,10 +15,10 @@ import numpy as np
 from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
-from ..formats.atomic import refuse_overwrite_input
+from ..formats.atomic import check_output, is_source, refuse_overwrite_input
 from ..formats.bvh import write_bvh
 from ..formats.collection import INDEX_NAME, SHARD_CLIPS, is_collection
-from ..formats.container import SUFFIX, Archive
+from ..formats.container import SUFFIX, Archive, clip_name_problem, shown
 from .batch import Stopped, Target, find_inputs, plan_names, run_targets
 from .cluster import connect, encode_collection
 from .inputs import add_input_options
@@ -256,14 +256,22 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def parse_frames(text: str | None):
+def parse_frames(text: str | None, frame_count: int) -> tuple[int, int]:
+    """``--frames A:B`` of a clip of ``frame_count`` frames as ``(a, b)``, frames a .. b - 1.
+    Either end may be left out (0, the end) or negative (from the end: ``-10:`` is the last
+    ten); a range past the clip or empty is an error, not clamped."""
     if text is None:
-        return 0, None
+        return 0, frame_count
     m = re.fullmatch(r"\s*(-?\d*)\s*:\s*(-?\d*)\s*", text)
     if not m:
-        raise InvalidParameterError(f"--frames {text!r}: use A:B (frame indices, B excluded; either may be left out)")
-    a = int(m.group(1)) if m.group(1) else 0
-    b = int(m.group(2)) if m.group(2) else None
+        raise InvalidParameterError(f"--frames {text!r}: use A:B (frame indices, B excluded; either may be left out, "
+                                    f"a negative one counts from the end)")
+    a = int(m.group(1)) if m.group(1) not in ("", "-") else 0
+    b = int(m.group(2)) if m.group(2) not in ("", "-") else frame_count
+    a, b = (a + frame_count if a < 0 else a), (b + frame_count if b < 0 else b)
+    if not (0 <= a < b <= frame_count):
+        raise InvalidParameterError(f"--frames {text}: the clip has frames 0 to {frame_count - 1} ({frame_count} frames); "
+                                    f"{text} is {'empty' if 0 <= a and b <= frame_count else 'outside it'}")
     return a, b
 
 
@@ -274,54 +282,75 @@ def pick_clip(archive: Archive, name: str | None) -> str:
     if len(archive.names) == 1:
         return archive.names[0]
     raise InvalidParameterError(f"{archive.path} holds {len(archive.names)} clips; choose one with --clip "
-                                f"({', '.join(archive.names[:8])}{', ...' if len(archive.names) > 8 else ''})")
+                                f"({', '.join(shown(n) for n in archive.names[:8])}{', ...' if len(archive.names) > 8 else ''})")
+
+
+def _check_outputs(arc: Archive, outputs: dict, force: bool) -> None:
+    """Before anything is written: no output replaces the archive, the source file of any of
+    its clips (not even with --force: decoding is lossy), or an existing file without --force;
+    every output's folder can be written (claimed, `atomic.check_output`)."""
+    sources = [arc.info(n).get("source") for n in arc.names]
+    existing = [(name, out) for name, out in outputs.items() if out.exists() or out.is_symlink()]
+    for name, out in existing:
+        refuse_overwrite_input(out, [arc.path])
+        hit = next((s for s in sources if is_source(out, s)), None)
+        if hit is not None:
+            raise InvalidParameterError(f"{out}: is the source file clip {shown(repr(name))} was encoded from "
+                                        f"({hit['bytes']:,} bytes{', same SHA-256' if 'sha256' in hit else ''}); a decode "
+                                        f"is lossy and never replaces it, even with --force: choose another output")
+    if existing and not force:
+        names = ", ".join(str(out) for _, out in existing[:3]) + (f" and {len(existing) - 3} more" if len(existing) > 3 else "")
+        raise InvalidParameterError(f"{names} already exist{'s' if len(existing) == 1 else ''}; nothing was written "
+                                    f"(--force replaces {'it' if len(existing) == 1 else 'them'}, or choose another output)")
+    for out in outputs.values():
+        check_output(out)
 
 
 def cmd_decode(args) -> int:
-    src, out = args.input, args.output
-    if not Path(out).exists() and Path(out).suffix == "":  # a new folder, for every clip
-        Archive(src).close()  # a bad input fails before anything is made
-        Path(out).mkdir(parents=True)
-    if Path(out).is_dir():
-        return _decode_all(src, Path(out), args)
-    refuse_overwrite_input(out, [src])
-    if Path(out).suffix.lower() != ".bvh":
-        raise InvalidParameterError(f"{out}: decode writes BVH; give an output ending in .bvh, or a folder for every clip")
-    a, b = parse_frames(args.frames)
-    t = time.perf_counter()
-    with Archive(src) as arc:
-        name = pick_clip(arc, args.clip)
-        clip = arc.decode(name, a, b)
-    seconds = time.perf_counter() - t
-    write_bvh(clip, out)
-    row = {"clip": name, "output": str(out), "frames": clip.frame_count, "decode_seconds": seconds}
-    if args.json:
-        print(json.dumps(row, indent=2))
-    else:
-        print(f"{name}: decoded {clip.frame_count} frames in {seconds:.3f} s, wrote {out}")
-    return 0
-
-
-def _decode_all(src, folder: Path, args) -> int:
-    """Every clip of ``src`` (or the one --clip names) as ``folder/<clip>.bvh``."""
-    a, b = parse_frames(args.frames)
-    rows = []
-    with Archive(src) as arc:
-        names = [args.clip] if args.clip else arc.names
-        for name in names:
-            out = folder / f"{name}.bvh"
-            refuse_overwrite_input(out, [src])
+    src, out = args.input, Path(args.output)
+    with Archive(src) as arc:  # a bad input fails before anything is made
+        if out.is_dir() or (not out.exists() and out.suffix == ""):  # a folder: every clip (or --clip)
+            names = [_pick_name(arc, args.clip)] if args.clip else arc.names
+            folder = out
+            outputs = {n: _inside(folder, n) for n in names}
+        else:
+            if out.suffix.lower() != ".bvh":
+                raise InvalidParameterError(f"{out}: decode writes BVH; give an output ending in .bvh, or a folder for every clip")
+            name = _pick_name(arc, args.clip) if args.clip else pick_clip(arc, None)
+            outputs, folder = {name: out}, None
+        ranges = {n: parse_frames(args.frames, arc.decoder(n).frame_count) for n in outputs}
+        if folder is not None and not folder.exists():
+            folder.mkdir(parents=True)
+        _check_outputs(arc, outputs, args.force)
+        rows = []
+        for name, path in outputs.items():
             t = time.perf_counter()
-            clip = arc.decode(name, a, b)
+            clip = arc.decode(name, *ranges[name])
             seconds = time.perf_counter() - t
-            write_bvh(clip, out)
-            rows.append({"clip": name, "output": str(out), "frames": clip.frame_count, "decode_seconds": seconds})
+            write_bvh(clip, path)
+            rows.append({"clip": name, "output": str(path), "frames": clip.frame_count, "decode_seconds": seconds})
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(rows if folder is not None else rows[0], indent=2))
     else:
         for r in rows:
-            print(f"{r['clip']}: decoded {r['frames']} frames in {r['decode_seconds']:.3f} s, wrote {r['output']}")
+            print(f"{shown(r['clip'])}: decoded {r['frames']} frames in {r['decode_seconds']:.3f} s, wrote {r['output']}")
     return 0
+
+
+def _pick_name(arc: Archive, name: str) -> str:
+    if name not in arc.names:
+        raise InvalidParameterError(f"{arc.path}: no clip named {shown(repr(name))}; it holds "
+                                    f"{', '.join(shown(n) for n in arc.names[:10])}{', ...' if len(arc.names) > 10 else ''}")
+    return name
+
+
+def _inside(folder: Path, name: str) -> Path:
+    """``folder/<name>.bvh``, which must lie in ``folder`` (a clip name the reader accepted
+    holds no separator, but the path is checked anyway: a name never becomes a path unchecked)."""
+    out = folder / f"{name}.bvh"
+    if clip_name_problem(name) or os.path.dirname(os.path.normpath(out)) != os.path.normpath(folder):
+        raise InvalidParameterError(f"clip name {shown(repr(name))} does not make a file name inside {folder}")
+    return out
 
 
 def container_info(path) -> dict:
@@ -351,11 +380,15 @@ def format_container_info(info: dict) -> str:
     lines = [f"{info['path']}: {len(info['clips'])} clip(s), {info['file_bytes']:,} bytes "
              f"({parts}, {rest:,} HDF5 structure and attributes)"]
     for c in info["clips"]:
-        s = (c.get("config") or {}).get("settings", {})
-        lines.append(f"  {c['stored_name']}: {c['frame_count']} frames, {c['joint_count']} joints, {c['bytes']:,} bytes, "
-                     f"ratio {c['ratio']:.1f}:1, {c['keyframe_count']} keyframes, {c['chunk_count']} chunks, "
-                     f"worst error {c['max_error_mm']:.4f} mm (bound {s.get('max_error_mm', '?')} mm, "
-                     f"method {s.get('method', '?')}{', keyframes only' if not c['residuals'] else ''})")
+        s = (c.get("config") or {}).get("settings")
+        s = s if isinstance(s, dict) else {}
+        # the measured fields are optional (SPEC 4): a file without them is described without them
+        keys = f", {c['keyframe_count']} keyframes" if "keyframe_count" in c else ""
+        worst = f"worst error {c['max_error_mm']:.4f} mm " if "max_error_mm" in c else ""
+        lines.append(f"  {shown(c['stored_name'])}: {c['frame_count']} frames, {c['joint_count']} joints, {c['bytes']:,} bytes, "
+                     f"ratio {c['ratio']:.1f}:1{keys}, {c['chunk_count']} chunks, "
+                     f"{worst}(bound {shown(s.get('max_error_mm', '?'))} mm, "
+                     f"method {shown(s.get('method', '?'))}{', keyframes only' if not c['residuals'] else ''})")
     return "\n".join(lines)
 
 
@@ -414,13 +447,19 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("decode", help="decode a .mch5 clip (or a frame range) to BVH",
                        description="Decode a clip of a .mch5 file, whole or a frame range, to BVH with the source's "
-                                   "skeleton and channel layout.")
+                                   "skeleton and channel layout. Every output is checked before the first is written: "
+                                   "an existing file is replaced only with --force, a clip's source file never.")
     p.add_argument("input", metavar="IN.mch5")
     p.add_argument("output", metavar="OUT.bvh|DIR",
                    help="a BVH file, or a folder to get every clip as <clip>.bvh (a name with no suffix that does "
                         "not exist yet is made as a folder)")
     p.add_argument("--clip", default=None, metavar="NAME",
                    help="which clip of an archive (default: the only one; every clip when the output is a folder)")
-    p.add_argument("--frames", default=None, metavar="A:B", help="frames A to B-1 (default: all)")
-    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--frames", default=None, metavar="A:B",
+                   help="frames A to B-1, counted from 0; a negative number counts from the end (-10: is the last ten); "
+                        "a range outside the clip is an error (default: all)")
+    p.add_argument("--force", action="store_true",
+                   help="replace output files that already exist (default: refuse, and write nothing); a file a clip "
+                        "was encoded from (the metadata names its name, size and hash) is never replaced")
+    p.add_argument("--json", action="store_true", help="print JSON (a list for a folder, an object for one file)")
     p.set_defaults(run=cmd_decode)

@@ -5,6 +5,13 @@ tests decode the committed files on every run, so last month's files keep decodi
 ``python tests/vectors/make_vectors.py collections`` writes only the collection vectors (SPEC 9)
 and their manifest entries, leaving every other file as committed.
 Sources are CMU clips (free to redistribute): the bundled example and CMU 131_01 (cgspeed BVH).
+
+    python tests/vectors/make_vectors.py --invalid   # only the invalid vectors, from the committed valid ones
+
+``--invalid`` leaves the valid vectors as they are (re-encoding them would change their bytes
+whenever the encoder improves) and writes every invalid one from them: the damaged files, and
+the hostile ones (``hostile.py``: names that are paths, links out of the file, tiny files that
+ask for gigabytes, metadata out of range), each with its expected error in manifest.json.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 VALID, INVALID = HERE / "valid", HERE / "invalid"
 EXAMPLE = HERE.parents[1] / "tools" / "examples" / "09_06-run.amc"
 DATA = HERE.parents[2] / "shared" / "data"
@@ -122,14 +130,33 @@ def collections(run, walk, manifest):
            [replace(one, clips=("../run30",)), two])
 
 
-def main(args=()):
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(description="write the committed test vectors")
+    ap.add_argument("only", nargs="?", choices=["collections"],
+                    help="collections: only the collection vectors (SPEC 9) and their manifest entries")
+    ap.add_argument("--invalid", action="store_true",
+                    help="only the invalid vectors of single files, from the committed valid ones (the collection "
+                         "vectors and their manifest entries are left as committed)")
+    args = ap.parse_args(argv)
+    if args.invalid:
+        base, shared, with_dict = (VALID / f"{n}.mch5" for n in ("run30_default", "archive_shared_skeleton", "archive_dictionary"))
+        kept = {k: v for k, v in json.loads((INVALID / "manifest.json").read_text()).items() if k.startswith("collection_")}
+        make_invalid(base, shared, with_dict, kept=kept)
+        return
     run = source(load_clip(EXAMPLE), 30, VALID / "run30.bvh")
     walk = source(read_bvh(DATA / "cmu_bvh/131_01.bvh"), 20, VALID / "walk20.bvh")
-    if "collections" in args:
+    if args.only == "collections":
         manifest = json.loads((INVALID / "manifest.json").read_text())
         collections(run, walk, manifest)
         (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         return
+    base, shared, with_dict = make_valid(run, walk)
+    make_invalid(base, shared, with_dict, clips=(run, walk))
+
+
+def make_valid(run, walk):
     base = valid("run30_default", [(run, EncoderSettings(chunk_frames=16))])
     valid("run30_keys_only", [(run, EncoderSettings(max_error_mm=5.0, residuals=False, method="uniform"))])
     valid("walk20_1mm_chunks", [(walk, EncoderSettings(max_error_mm=1.0, chunk_frames=8, keyframes=7, method="uniform"))])
@@ -143,7 +170,15 @@ def main(args=()):
     with_dict = valid("archive_dictionary", [(run, small), (walk, small)], dictionary=True)
     with h5py.File(with_dict, "r") as f:
         assert "dictionary" in f, "the dictionary vector has no dictionary"
+    return base, shared, with_dict
 
+
+def make_invalid(base, shared, with_dict, clips=None, kept=None):
+    import hostile
+
+    # a valid file with none of the optional informative metadata fields: readers must not need them
+    hostile.without_informative(base, VALID / "run30_no_informative.mch5")
+    shutil.copy(VALID / "run30_default.expected.npz", VALID / "run30_no_informative.expected.npz")
     manifest = {}
 
     def bad(name, error, match, make):
@@ -239,7 +274,12 @@ def main(args=()):
 
     bad("corrupted_dictionary.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_dictionary, with_dict))
     bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", copy_then(lambda f: f.__delitem__("skeletons"), shared))
-    collections(run, walk, manifest)
+    for name, (error, match, make) in hostile.cases(base, shared, with_dict).items():
+        bad(name, error, match, make)
+    if clips is not None:
+        collections(*clips, manifest)
+    else:
+        manifest.update(kept)
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
 
