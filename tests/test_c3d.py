@@ -54,7 +54,7 @@ def test_info_and_encode_on_c3d(tmp_path, capsys):
     path = tmp_path / "tiny.c3d"
     path.write_bytes(c3d_tiny())
     assert main(["info", str(path), "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
+    (info,) = json.loads(capsys.readouterr().out)
     assert info["kind"] == "markers" and info["marker_count"] == 2 and info["frame_count"] == 3
     assert main(["encode", str(path), str(tmp_path / "x.mch5")]) == 1
     assert "need a skeletal clip" in capsys.readouterr().err

@@ -349,14 +349,14 @@ def test_cli_encode_decode_info(data_dir, tmp_path, capsys):
     rows = json.loads(capsys.readouterr().out)["clips"]
     assert len(rows) == 2 and all(r["max_error_mm"] <= 0.5 for r in rows) and all(r["ratio"] > 1 for r in rows)
     assert main(["info", str(out), "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
+    (info,) = json.loads(capsys.readouterr().out)  # always a list, one object per file
     assert len(info["clips"]) == 2 and info["clips"][0]["config"]["settings"]["max_error_mm"] == 0.5
     assert 0 < info["catalog_bytes"] and info["payload_bytes"] + info["catalog_bytes"] < info["file_bytes"]
     bvh = tmp_path / "part.bvh"
     assert main(["decode", str(out), str(bvh), "--clip", "dataset-1_bow_angry_001", "--frames", "5:25"]) == 0
     capsys.readouterr()
     assert main(["info", str(bvh), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["frame_count"] == 20
+    assert json.loads(capsys.readouterr().out)[0]["frame_count"] == 20
 
 
 def test_cli_folders_in_and_out(data_dir, tmp_path, capsys):

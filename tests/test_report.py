@@ -44,9 +44,11 @@ def test_folder_with_bad_files_skips_them(data_dir, tmp_path, capsys):
 def test_a_setting_a_clip_cannot_meet_is_reported_and_the_rest_measured(data_dir, capsys):
     path = data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh"
     # 5 % of the frames as keys without residuals cannot hold 0.1 mm; the default placement can
-    assert main(["report", str(path), "--no-residuals", "--keyframe-ratio", "0.05", "--jobs", "1"]) == 0
-    out = capsys.readouterr().out
+    assert main(["report", str(path), "--no-residuals", "--keyframe-ratio", "0.05", "--jobs", "1"]) == 1  # nothing measured
+    captured = capsys.readouterr()
+    out = captured.out
     assert "cannot meet the bound" in out and "0 clips measured, 0 skipped, 1 clip settings failed" in out
+    assert "nothing was measured" in captured.err
     assert main(["report", str(path), "--no-residuals", "--jobs", "1"]) == 0
     assert "1 clips measured, 0 skipped" in capsys.readouterr().out
 

@@ -15,7 +15,7 @@ import numpy as np
 from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
-from ..formats.atomic import check_output, is_source, refuse_overwrite_input
+from ..formats.atomic import check_output, is_source, refuse_overwrite_input, release_output
 from ..formats.bvh import write_bvh
 from ..formats.collection import INDEX_NAME, SHARD_CLIPS, is_collection
 from ..formats.container import SUFFIX, Archive, clip_name_problem, shown
@@ -319,16 +319,24 @@ def cmd_decode(args) -> int:
             name = _pick_name(arc, args.clip) if args.clip else pick_clip(arc, None)
             outputs, folder = {name: out}, None
         ranges = {n: parse_frames(args.frames, arc.decoder(n).frame_count) for n in outputs}
-        if folder is not None and not folder.exists():
+        made = folder is not None and not folder.exists()
+        if made:
             folder.mkdir(parents=True)
-        _check_outputs(arc, outputs, args.force)
         rows = []
-        for name, path in outputs.items():
-            t = time.perf_counter()
-            clip = arc.decode(name, *ranges[name])
-            seconds = time.perf_counter() - t
-            write_bvh(clip, path)
-            rows.append({"clip": name, "output": str(path), "frames": clip.frame_count, "decode_seconds": seconds})
+        try:
+            _check_outputs(arc, outputs, args.force)
+            for name, path in outputs.items():
+                t = time.perf_counter()
+                clip = arc.decode(name, *ranges[name])
+                seconds = time.perf_counter() - t
+                write_bvh(clip, path)
+                rows.append({"clip": name, "output": str(path), "frames": clip.frame_count, "decode_seconds": seconds})
+        except BaseException:
+            for path in outputs.values():
+                release_output(path)  # its lock file
+            if made and not any(folder.iterdir()):
+                folder.rmdir()  # a folder this decode made and wrote nothing in
+            raise
     if args.json:
         print(json.dumps(rows if folder is not None else rows[0], indent=2))
     else:

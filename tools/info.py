@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ..codec.clip import Clip
 from ..codec.kinematics import skeleton_height
+from ..formats.container import shown
 
 __all__ = ["clip_info", "format_clip_info", "markers_info", "format_markers_info"]
 
@@ -46,9 +47,10 @@ def format_clip_info(info: dict) -> str:
     if abs(info["exact_fps"] - info["fps"]) > 1e-9:
         rate += f" (file says {info['exact_fps']:.8g} Hz, frame time {info['frame_time']:.10g} s)"
     lines = [
-        f"{info['path'] or info['name']}",
+        f"{info['path'] or shown(info['name'])}",
         f"  frames      {info['frame_count']} at {rate}, {info['duration_s']:.3f} s",
-        f"  skeleton    {info['joint_count']} joints, depth {info['depth']}, {info['end_site_count']} end sites, root {', '.join(info['root'])}",
+        f"  skeleton    {info['joint_count']} joints, depth {info['depth']}, {info['end_site_count']} end sites, "
+        f"root {', '.join(shown(r) for r in info['root'])}",
         f"  units       {info['units']} = {info['metres_per_unit']:g} m{unit_note}; height {info['height_m']:.2f} m",
         f"  channels    {info['channel_count']} (rotation orders {', '.join(info['rotation_orders']) or '-'})",
         f"  tracks      {info['rotation_tracks']} rotation ({info['constant_rotation_tracks']} constant), "
@@ -76,9 +78,9 @@ def markers_info(markers, path: str = "") -> dict:
 
 def format_markers_info(info: dict) -> str:
     return "\n".join([
-        f"{info['path'] or info['name']}",
+        f"{info['path'] or shown(info['name'])}",
         f"  frames      {info['frame_count']} at {info['fps']:g} Hz, {info['duration_s']:.3f} s",
-        f"  markers     {info['marker_count']} (no skeleton), e.g. {', '.join(info['labels'][:4])}",
+        f"  markers     {info['marker_count']} (no skeleton), e.g. {', '.join(shown(x) for x in info['labels'][:4])}",
         f"  units       {info['units']}",
         f"  missing     {100 * info['missing_fraction']:.1f} % of marker samples",
     ])

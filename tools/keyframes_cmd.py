@@ -70,7 +70,7 @@ def cmd_keyframes(args) -> int:
         from .plots import keyframe_figure, save_figure
 
         points = world_points(clip.skeleton, clip.rotations, clip.translations)
-        title = f"{clip.name}: {row['count']} keyframes ({args.method}), max {err.max_mm:.1f} mm"
+        title = f"{clip.name}: {row['count']} keyframes ({args.method}), joint+end-site max {err.max_mm:.1f} mm"
         save_figure(keyframe_figure(clip, points, np.array(row["keyframes"]), err.per_frame_mm, title), args.png)
     if args.json:
         print(json.dumps(row, indent=2))
@@ -78,8 +78,8 @@ def cmd_keyframes(args) -> int:
     print(f"{clip.name}: {row['count']} of {clip.frame_count} frames by {args.method} in {row['seconds']:.3f} s"
           + (f" (PCA kept {row['pca_dims']} dimensions)" if "pca_dims" in row else ""))
     print("keyframes: " + " ".join(map(str, row["keyframes"])))
-    print(f"rebuilt from keyframes alone: max {err.max_mm:.3f} mm ({err.worst_joint}, frame {err.worst_frame}), "
-          f"mean {err.mean_mm:.3f} mm, max rotation {err.max_rotation_deg:.3f} deg")
+    print(f"rebuilt from keyframes alone: joint+end-site position max {err.max_mm:.3f} mm ({err.worst_joint}, frame "
+          f"{err.worst_frame}), mean {err.mean_mm:.3f} mm; local rotation max {err.max_rotation_deg:.3f} deg")
     if args.png:
         print(f"wrote {args.png}")
     return 0
@@ -132,8 +132,12 @@ def summarize(rows: list[dict], methods, specs) -> list[dict]:
     return out
 
 
+SUMMARY_CAPTION = ("errors: world position of every joint and end site, mm (per clip its max, then the mean and median "
+                   "over clips; 'mean mm': over frames and points)")
+
+
 def format_summary(summary: list[dict]) -> str:
-    lines = [f"{'count':>6} {'method':>11} {'clips':>5} {'mean max mm':>12} {'median max':>11} {'mean mm':>9} {'time s':>8} {'wins':>5}"]
+    lines = [SUMMARY_CAPTION,f"{'count':>6} {'method':>11} {'clips':>5} {'mean max mm':>12} {'median max':>11} {'mean mm':>9} {'time s':>8} {'wins':>5}"]
     for s in summary:
         lines.append(f"{s['spec']:>6} {s['method']:>11} {s['clips']:>5} {s['mean_of_max_mm']:>12.2f} {s['median_of_max_mm']:>11.2f} "
                      f"{s['mean_of_mean_mm']:>9.3f} {s['seconds']:>8.2f} {s['wins']:>5}")
@@ -190,7 +194,7 @@ def _eval_plot(summary, methods, path) -> None:
         ax.bar(x + n * width, vals, width, label=m)
     ax.set_xticks(x + width * (len(methods) - 1) / 2, [f"{s} keys" for s in specs])
     ax.set_yscale("log")
-    ax.set_ylabel("max joint error, mean over clips (mm)")
+    ax.set_ylabel("max joint+end-site position error, mean over clips (mm)")
     ax.legend(fontsize=8)
     ax.set_title("Keyframes alone: reconstruction error by method")
     save_figure(fig, path)
