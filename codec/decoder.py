@@ -113,8 +113,8 @@ class _Fields:
     def ints(self, key: str, lo: int, hi: int, value=None, increasing: bool = False) -> np.ndarray:
         """A list of integers in ``lo .. hi - 1`` (strictly increasing if asked)."""
         v = self.meta[key] if value is None else value
-        a = _int_list(v)
-        if a is None or (a.size and (a.min() < lo or a.max() >= hi)) or (increasing and (np.diff(a) <= 0).any()):
+        a = _int_list(v, lo, hi, increasing)
+        if a is None:
             self.fail(key, f"a list of{' increasing' if increasing else ''} integers from {lo} to {hi - 1}")
         return a
 
@@ -139,19 +139,19 @@ class _Fields:
         return v
 
 
-def _int_list(v) -> np.ndarray | None:
-    """A JSON list of integers (not floats, not above int64) as int64, or None."""
+def _int_list(v, lo: int, hi: int, increasing: bool) -> np.ndarray | None:
+    """A JSON list of integers in ``lo .. hi - 1`` (not floats, not bools), strictly increasing
+    if asked, as int64; else None. Python's own loops: these lists are a skeleton's or a clip's
+    chunks long, where they beat numpy's per-call cost."""
     if not isinstance(v, list):
         return None
-    if not v:
-        return np.zeros(0, dtype=np.int64)
-    try:
-        a = np.asarray(v)
-    except (TypeError, ValueError, OverflowError):
+    if not all(type(x) is int for x in v):
         return None
-    if a.ndim != 1 or a.dtype.kind not in "iub" or (a.dtype.kind == "u" and int(a.max()) >= 2**63):
+    if v and (min(v) < lo or max(v) >= hi):
         return None
-    return a.astype(np.int64)
+    if increasing and not all(a < b for a, b in zip(v, v[1:])):
+        return None
+    return np.array(v, dtype=np.int64)
 
 
 def has_control_characters(text: str) -> bool:
@@ -187,14 +187,13 @@ def _skeleton(d, what: str) -> Skeleton:
     es_parents = f.ints("end_site_parents", 0, J)
     es_offsets = f.floats("end_site_offsets", 3, es_parents.size)
     channels = d["channels"]
-    if (not isinstance(channels, list) or len(channels) != J
-            or not all(isinstance(c, list) and len(c) <= 6 and all(isinstance(x, str) for x in c) for c in channels)):
+    if not isinstance(channels, list) or len(channels) != J or not all(isinstance(c, list) for c in channels):
         f.fail("channels", f"{J} lists of channel names")
-    try:
+    try:  # Skeleton checks every channel name against the six it knows
         return Skeleton(names=tuple(names), parents=parents, offsets=offsets, end_site_parents=es_parents,
                         end_site_offsets=es_offsets, channels=tuple(tuple(c) for c in channels))
-    except InvalidClipError as e:
-        raise FormatError(f"{what}: the skeleton is malformed ({e})") from None
+    except (InvalidClipError, TypeError) as e:
+        raise FormatError(f"{what}: the skeleton is malformed ({str(e)[:120]})") from None
 
 
 def _informative(f: _Fields, joints: int) -> None:

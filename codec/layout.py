@@ -214,8 +214,10 @@ def unpack_meta(data: bytes, what: str) -> dict:
                 or not all(type(d) is int and 0 <= d <= len(data) for d in shape)):
             raise FormatError(f"{what}: malformed metadata ({key}: a binary array needs a shape of at most two "
                               f"sizes and a dtype f8 or f4, got {str(desc)[:80]})")
-        count = int(np.prod(shape, dtype=np.int64)) if shape else 1
-        size = np.dtype(dtype).itemsize
+        count = 1
+        for d in shape:
+            count *= d
+        size = 4 if dtype == "<f4" else 8
         if count * size > len(data) - pos:
             raise FormatError(f"{what}: malformed metadata ({key}: its binary values run past the end of the frame)")
         holder[key] = np.frombuffer(data, dtype=dtype, count=count, offset=pos).reshape(shape).astype(np.float64).tolist()
