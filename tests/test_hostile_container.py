@@ -20,7 +20,8 @@ from mocodec.codec import errors
 from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.formats import atomic
 from mocodec.formats.bvh import read_bvh
-from mocodec.formats.container import NAME_MAX_BYTES, Archive, _clip_name, clip_name_problem, write_archive
+from mocodec.formats.container import Archive, clip_name_problem, write_archive
+from mocodec.formats.names import NAME_MAX_BYTES, clip_name
 from mocodec.tools.cli import main
 
 VECTORS = Path(__file__).parent / "vectors"
@@ -139,14 +140,14 @@ def test_external_storage_in_a_fifo_does_not_block(tmp_path):
 @pytest.mark.parametrize("raw", ["walk", "../../etc/x", "/abs/path", "a\x00b", "red\x1b[31m\nline", "", ".", "..",
                                  "x" * 500, "é" * 150, "tab\tand space", "\u202eevil", "a/b\\c.d e", "___"])
 def test_the_writer_makes_only_names_the_reader_accepts(raw):
-    name = _clip_name(raw, set())
+    name = clip_name(raw, set())
     assert clip_name_problem(name) is None, (raw, name)
     assert len(name.encode()) <= NAME_MAX_BYTES
 
 
 def test_names_are_unique_and_kept_when_good():
     taken: set = set()
-    assert [_clip_name(n, taken) for n in ("walk", "walk", "walk.bvh", "walk")] == ["walk", "walk_2", "walk_bvh", "walk_3"]
+    assert [clip_name(n, taken) for n in ("walk", "walk", "walk.bvh", "walk")] == ["walk", "walk_2", "walk_bvh", "walk_3"]
 
 
 def test_a_shown_name_is_escaped(tmp_path, capsys):

@@ -170,17 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _warn_one_line(command: str):
-    def show(message, category, filename, lineno, file=None, line=None):
-        print(f"mocodec {command}: warning: {message}", file=sys.stderr)
-    return show
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_ranges(list(sys.argv[1:] if argv is None else argv)))
-    shown = warnings.showwarning
-    warnings.showwarning = _warn_one_line(args.command)
     try:
         with warnings.catch_warnings():  # a warning (an option that does not apply) is one line too
             warnings.showwarning = lambda message, *_: print(f"mocodec {args.command}: warning: {message}", file=sys.stderr)
@@ -209,7 +201,6 @@ def main(argv=None) -> int:
               "(please report it; set MOCODEC_DEBUG=1 for a traceback)", file=sys.stderr)
         return 70
     finally:
-        warnings.showwarning = shown
         release_outputs()  # outputs this command claimed and did not write
         with contextlib.suppress(BrokenPipeError):
             sys.stdout.flush()
