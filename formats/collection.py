@@ -171,8 +171,11 @@ class _Folder:
             if st.st_size > INDEX_MAX_BYTES:
                 raise FormatError(f"{p}: the collection index is {st.st_size:,} bytes, more than a sane index "
                                   f"({INDEX_MAX_BYTES:,}); not read")
-            with open(p, "rb") as f:
-                return f.read(INDEX_MAX_BYTES + 1)
+            with open(p, "rb") as f:  # the size it has, not the limit: read(n) allocates n first
+                data = f.read(st.st_size + 1)
+            if len(data) > st.st_size:
+                raise FormatError(f"{p}: the collection index grew while it was read; not read")
+            return data
         except FileNotFoundError:
             raise InputNotFoundError(f"{self.root}: no {INDEX_NAME} in it: not a mocodec collection", str(self.root)) from None
 
