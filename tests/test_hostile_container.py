@@ -323,7 +323,9 @@ def _holder(target, mode):
     return p
 
 
-def test_a_second_writer_of_one_output_fails_clearly(tmp_path, encoded, capsys):
+def test_a_second_writer_of_one_output_fails_clearly(tmp_path, encoded, capsys, monkeypatch):
+    from mocodec.tools import batch
+
     out = tmp_path / "walk.mch5"
     p = _holder(out, "hold")
     try:
@@ -331,8 +333,11 @@ def test_a_second_writer_of_one_output_fails_clearly(tmp_path, encoded, capsys):
             write_archive(out, encoded)
         src = tmp_path / "walk.bvh"
         src.write_bytes((VECTORS / "valid" / "walk20.bvh").read_bytes())
-        assert main(["encode", str(src), str(out)]) == 1
+        encodes = []
+        monkeypatch.setattr(batch, "encode", lambda *a, **k: encodes.append(1) or encode(*a, **k))
+        assert main(["encode", "--jobs", "1", str(src), str(out)]) == 1
         assert "another mocodec process is writing it" in capsys.readouterr().err
+        assert encodes == []  # said before the work, not after it
     finally:
         p.kill()
         p.wait()

@@ -174,7 +174,7 @@ def test_a_collection_grows_and_reads_like_one_file(clips, tmp_path, capsys):
         assert a.decode(name, 5, 12).frame_count == 7
     capsys.readouterr()
     assert main(["info", str(coll), "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
+    [info] = json.loads(capsys.readouterr().out)  # a list, one object per file
     assert len(info["clips"]) == 6 and info["file_bytes"] == sum(p.stat().st_size for p in coll.iterdir())
     assert main(["decode", str(coll), str(tmp_path / "bvh")]) == 0
     assert len(list((tmp_path / "bvh").glob("*.bvh"))) == 6
@@ -190,7 +190,7 @@ def test_a_collection_grows_and_reads_like_one_file(clips, tmp_path, capsys):
 
 
 KILLER = textwrap.dedent("""
-    import os, signal, sys
+    import contextlib, os, signal, sys
     from mocodec.formats import atomic, collection, container
     from mocodec.tools import batch, cli, cluster
 
@@ -198,8 +198,20 @@ KILLER = textwrap.dedent("""
         os.kill(os.getpid(), signal.SIGKILL)
 
     point, argv = sys.argv[1], sys.argv[2:]
-    if point == "mid-shard":  # inside the first shard's HDF5 file
-        container._byte_dataset = die
+    if point == "mid-shard":  # inside the first shard's file: half its bytes written (write_archive
+        real = container.atomic_writer  # builds the file in memory, then writes it in one go)
+
+        @contextlib.contextmanager
+        def half(path, mode="w"):
+            with real(path, mode) as f:
+                class Half:
+                    def write(self, data):
+                        f.write(data[: len(data) // 2])
+                        f.flush()
+                        die()
+                yield Half()
+
+        container.atomic_writer = half
     elif point == "after-a-shard":  # one shard complete, the next not begun
         write = batch.write_archive
         batch.write_archive = lambda *a, **k: (write(*a, **k), die())

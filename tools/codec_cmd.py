@@ -141,7 +141,10 @@ def cmd_encode(args) -> int:
         raise InvalidParameterError("no BVH or AMC files found in " + ", ".join(map(str, given)))
     if out is not None:
         refuse_overwrite_input(out, inputs)
-    _writable(out.parent if out is not None else (into if into.exists() else into.parent))
+    if out is not None:  # claimed before any work: a folder that cannot take it, or a second encode of it, fails now
+        check_output(out)
+    else:  # a collection has its own writer lock (cluster.encode_collection)
+        _writable(into if into.exists() else into.parent)
     settings = settings_from_args(args)
     read_opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
     bars = []  # made once the count is known (less the inputs already in a collection)
@@ -240,8 +243,8 @@ def _sums(w: dict, table: list, name: str = "file") -> list[str]:
 
 
 def _writable(folder: Path) -> None:
-    """A clear error before any work when the output's folder cannot take files (a missing one
-    is reported where the output is made)."""
+    """A clear error before any work when a collection's folder cannot take files (a missing
+    one is reported where it is made)."""
     folder = folder if str(folder) else Path(".")
     if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):
         raise InvalidParameterError(f"{folder}: cannot write in this folder (permission denied); choose another output")
