@@ -34,7 +34,7 @@ from pathlib import Path
 from ..codec.encoder import WRITER
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from .atomic import atomic_writer
-from .names import is_safe_name, is_shard_file
+from .names import is_safe_name, is_shard_file, name_problem, shown
 
 __all__ = ["INDEX_NAME", "COLLECTION_FORMAT", "COLLECTION_VERSION", "Shard", "Collection", "is_collection",
            "read_index", "write_index", "shard_files", "SHARD_CLIPS"]
@@ -80,11 +80,12 @@ def _shard(entry, where: str) -> Shard:
     clips, frames = entry.get("clips"), entry.get("frames")
     if not (_is_int(entry.get("bytes"), 0, 1 << 62) and _is_int(entry.get("catalog_crc32"), 0, 0xFFFFFFFF)):
         raise FormatError(f"{where}: shard {file}: bytes and catalog_crc32 must be non-negative integers")
+    bad = next((c for c in clips if not is_safe_name(c)), None) if isinstance(clips, list) else None
     if not (isinstance(clips, list) and clips and isinstance(frames, list) and len(frames) == len(clips)
-            and all(is_safe_name(c) for c in clips)
-            and all(_is_int(t, 1, 1 << 62) for t in frames)):
+            and bad is None and all(_is_int(t, 1, 1 << 62) for t in frames)):
+        why = f" (clip {shown(repr(bad))}: {name_problem(bad)})" if bad is not None else ""
         raise FormatError(f"{where}: shard {file}: clips must be a non-empty list of clip names (no separator, "
-                          "'..' or control character) and frames one positive integer per clip")
+                          f"'..' or control character) and frames one positive integer per clip{why}")
     return Shard(file, entry["bytes"], entry["catalog_crc32"], tuple(clips), tuple(frames))
 
 

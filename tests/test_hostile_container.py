@@ -178,6 +178,26 @@ def _snapshot(folder):
     return {p.name: p.read_bytes() for p in folder.iterdir()}
 
 
+def test_a_collection_clip_name_is_checked_like_a_file_s_and_shown_escaped(tmp_path, capsys):
+    import shutil
+    import zlib
+
+    coll = tmp_path / "coll"
+    shutil.copytree(VECTORS / "valid" / "collection", coll)
+    head, _, body = (coll / "index.mcc").read_bytes().partition(b"\n")
+    doc = json.loads(body)
+    for bad, why in (("x\x1b[2J\nmore", "control character"), ("../../etc/x", "path separator"), ("..", "'..'")):
+        doc["shards"][0]["clips"][0] = bad
+        text = json.dumps(doc).encode()
+        (coll / "index.mcc").write_bytes(f"mocodec-collection 1 {zlib.crc32(text):08x}\n".encode() + text)
+        with pytest.raises(errors.FormatError, match=why):
+            Archive(coll)
+        assert main(["decode", str(coll), str(tmp_path / "out")]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "\x1b" not in err and why in err, err
+    assert not (tmp_path / "out").exists() and not list(tmp_path.rglob("*.bvh"))
+
+
 def test_decode_into_the_folder_of_originals_replaces_nothing(originals, capsys):
     folder, archive, _ = originals
     before = _snapshot(folder)
