@@ -78,5 +78,30 @@ def test_report_runs_acl_on_a_users_clip(tmp_path, capsys):
     # a looser bound: ACL's file is smaller and its own error larger
     assert rows[1.0]["acl_bytes"] < rows[0.1]["acl_bytes"] and rows[1.0]["acl_max_error_mm"] > rows[0.1]["acl_max_error_mm"]
     assert "ACL's own report" in data["acl"]
+    assert main(["report", str(own), "--acl", str(ACL.parent), "--jobs", "1", "--json"]) == 0  # the folder holding it
+    assert json.loads(capsys.readouterr().out)["rows"][0]["acl_bytes"] == rows[0.1]["acl_bytes"]
     assert main(["report", str(own), "--acl", str(tmp_path / "nope")]) == 1
     assert "no such file" in capsys.readouterr().err
+
+
+def test_info_names_the_asf_it_read_an_amc_with(data_dir, tmp_path, capsys):
+    folder = data_dir / "cmu_asfamc" / "usc_csci520_starter"
+    amc = tmp_path / "07_05-walk.amc"
+    shutil.copy(folder / "07_05-walk.amc", amc)
+    shutil.copy(folder / "07-walk.asf", tmp_path / "07-walk.asf")
+    assert main(["info", str(amc)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].startswith("  skeleton: 07-walk.asf (") and "beside the AMC" in out[1]
+    assert main(["info", "--json", "--asf", str(folder / "07-walk.asf"), str(amc)]) == 0
+    (info,) = json.loads(capsys.readouterr().out)
+    assert info["asf"] == str(folder / "07-walk.asf") and info["asf_found"] == "given"
+    # --units does not apply to an AMC (its ASF states the unit): a warning, and the clip is read
+    assert main(["info", "--units", "inch", str(amc)]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith(f"mocodec info: warning: {amc}: --units does not apply here") and err.count("\n") == 1
+    # an ASF whose bones are not the AMC's: an error naming the bone and the line
+    text = (tmp_path / "07-walk.asf").read_text(encoding="latin-1")
+    (tmp_path / "07-walk.asf").write_text(text.replace("lfemur", "lthigh"), encoding="latin-1")
+    assert main(["info", str(amc)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{amc}, line " in err and "bone 'lfemur' is not in the skeleton 07-walk.asf" in err

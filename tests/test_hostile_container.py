@@ -184,7 +184,7 @@ def test_a_collection_clip_name_is_checked_like_a_file_s_and_shown_escaped(tmp_p
 
     coll = tmp_path / "coll"
     shutil.copytree(VECTORS / "valid" / "collection", coll)
-    head, _, body = (coll / "index.mcc").read_bytes().partition(b"\n")
+    _, _, body = (coll / "index.mcc").read_bytes().partition(b"\n")
     doc = json.loads(body)
     for bad, why in (("x\x1b[2J\nmore", "control character"), ("../../etc/x", "path separator"), ("..", "'..'")):
         doc["shards"][0]["clips"][0] = bad

@@ -22,7 +22,7 @@ from ..codec.errors import MocodecError
 from ..codec.layout import FORMAT_VERSION
 from ..codec.markers import Markers
 from ..formats.atomic import release_outputs
-from ..formats.load import load_clip, load_motion
+from ..formats.load import load_clip, load_with_source
 from . import codec_cmd, export_cmd, keyframes_cmd, report
 from .info import clip_info, format_clip_info, format_markers_info, markers_info
 from .inputs import add_input_options
@@ -38,12 +38,12 @@ def cmd_info(args) -> int:
             info = codec_cmd.container_info(path)
             texts.append(codec_cmd.format_container_info(info))
         else:
-            motion = load_motion(path, asf=args.asf, fps=args.fps, units=args.units)
+            motion, source = load_with_source(path, asf=args.asf, fps=args.fps, units=args.units)
             if isinstance(motion, Markers):
                 info = markers_info(motion, path=str(path))
                 texts.append(format_markers_info(info))
             else:
-                info = clip_info(motion, path=str(path))
+                info = clip_info(motion, path=str(path), source=source)
                 texts.append(format_clip_info(info))
         infos.append(info)
     if args.json:

@@ -19,7 +19,7 @@ from ..formats.atomic import check_output, is_source, refuse_overwrite_input, re
 from ..formats.bvh import write_bvh
 from ..formats.collection import INDEX_NAME, SHARD_CLIPS, is_collection
 from ..formats.container import SUFFIX, Archive, clip_name_problem, shown
-from .batch import Stopped, Target, find_inputs, plan_names, run_targets
+from .batch import Stopped, Target, describe_plan, find_inputs, plan_names, run_targets
 from .cluster import connect, encode_collection
 from .inputs import add_input_options
 from .parallel import ProgressBar, default_jobs
@@ -388,18 +388,19 @@ def format_container_info(info: dict) -> str:
              f"{info['catalog_bytes']:,} catalog", f"{info['index_bytes']:,} collection index" if "index_bytes" in info else ""]
     parts = ", ".join(p for p in parts if p)
     rest = info["file_bytes"] - info["payload_bytes"] - shared - info["catalog_bytes"] - info.get("index_bytes", 0)
-    lines = [f"{info['path']}: {len(info['clips'])} clip(s), {info['file_bytes']:,} bytes "
+    n = len(info["clips"])
+    lines = [f"{info['path']}: {n} clip{'s' if n != 1 else ''}, {info['file_bytes']:,} bytes "
              f"({parts}, {rest:,} HDF5 structure and attributes)"]
     for c in info["clips"]:
         s = (c.get("config") or {}).get("settings")
         s = s if isinstance(s, dict) else {}
         # the measured fields are optional (SPEC 4): a file without them is described without them
-        keys = f", {c['keyframe_count']} keyframes" if "keyframe_count" in c else ""
+        keys = (f", {describe_plan(c, shown(s.get('method', '?')))}" if "keyframe_count" in c
+                else ", keyframes only" if not c["residuals"] else "")  # the plan as stored
         worst = f"worst error {c['max_error_mm']:.4f} mm " if "max_error_mm" in c else ""
+        chunks = f"{c['chunk_count']} chunk{'s' if c['chunk_count'] != 1 else ''}"
         lines.append(f"  {shown(c['stored_name'])}: {c['frame_count']} frames, {c['joint_count']} joints, {c['bytes']:,} bytes, "
-                     f"ratio {c['ratio']:.1f}:1{keys}, {c['chunk_count']} chunks, "
-                     f"{worst}(bound {shown(s.get('max_error_mm', '?'))} mm, "
-                     f"method {shown(s.get('method', '?'))}{', keyframes only' if not c['residuals'] else ''})")
+                     f"ratio {c['ratio']:.1f}:1{keys}, {chunks}, {worst}(bound {shown(s.get('max_error_mm', '?'))} mm)")
     return "\n".join(lines)
 
 

@@ -9,8 +9,10 @@ from ..formats.container import shown
 __all__ = ["clip_info", "format_clip_info", "markers_info", "format_markers_info"]
 
 
-def clip_info(clip: Clip, path: str = "") -> dict:
-    """A JSON-ready description of a clip: skeleton, timing, units and track statistics."""
+def clip_info(clip: Clip, path: str = "", source=None) -> dict:
+    """A JSON-ready description of a clip: skeleton, timing, units and track statistics, and
+    with ``source`` (`formats.load.Source`) what was chosen to read it: an AMC's ASF file and how
+    it was found (``asf``, ``asf_found``; None for other formats)."""
     sk = clip.skeleton
     rot_const, tr_const = clip.constant_tracks()
     has_rot = [bool(o) for o in sk.rotation_orders]
@@ -38,6 +40,9 @@ def clip_info(clip: Clip, path: str = "") -> dict:
         "constant_rotation_tracks": int(sum(1 for j in range(sk.joint_count) if has_rot[j] and rot_const[j])),
         "translation_tracks": int(has_pos.sum()),
         "constant_translation_tracks": int((has_pos & tr_const).sum()),
+        "asf": None if source is None or source.skeleton is None else str(source.skeleton),
+        "asf_found": None if source is None else source.skeleton_found,
+        "read_with": [] if source is None else source.describe(),
     }
 
 
@@ -48,6 +53,7 @@ def format_clip_info(info: dict) -> str:
         rate += f" (file says {info['exact_fps']:.8g} Hz, frame time {info['frame_time']:.10g} s)"
     lines = [
         f"{info['path'] or shown(info['name'])}",
+        *(f"  {shown(line, 200)}" for line in info.get("read_with", [])),  # the ASF an AMC was read with
         f"  frames      {info['frame_count']} at {rate}, {info['duration_s']:.3f} s",
         f"  skeleton    {info['joint_count']} joints, depth {info['depth']}, {info['end_site_count']} end sites, "
         f"root {', '.join(shown(r) for r in info['root'])}",

@@ -285,7 +285,7 @@ def acl_note(rows, compressor=None, anchors_found: bool = True) -> str | None:
         return f"ACL: its published runs (../shared/anchors); {ACL_ERROR}"
     where = "../shared/anchors holds ACL's runs on the dev clips only" if anchors_found else "no ../shared/anchors found"
     return (f"ACL: no figures for {len(clips) - len(with_acl)} of {len(clips)} clips ({where}); "
-            f"--acl ../shared/tools/acl/acl_compressor runs ACL on them")
+            f"--acl ../shared/tools/acl runs ACL on them")
 
 
 def totals(rows) -> list[dict]:
@@ -393,8 +393,11 @@ def cmd_report(args) -> int:
         require_matplotlib()  # fail before the long run, not after
     grid = settings_grid(bounds, ratios, methods, residuals=not args.no_residuals, effort=args.effort)
     opts = {"asf": args.asf, "fps": args.fps, "units": args.units}
+    if args.acl is not None and Path(args.acl).is_dir():  # the folder that holds it, as ../shared/tools/acl
+        args.acl = str(Path(args.acl) / "acl_compressor")
     if args.acl is not None and not Path(args.acl).is_file():
-        raise InvalidParameterError(f"--acl {args.acl}: no such file (ACL's compressor: ../shared/tools/acl/acl_compressor)")
+        raise InvalidParameterError(f"--acl {args.acl}: no such file (ACL's compressor: ../shared/tools/acl/acl_compressor, "
+                                    "or the folder ../shared/tools/acl)")
     rows, skipped, interrupted = report_rows(args.paths, grid, opts, jobs=args.jobs, compressor=args.acl)
     if args.csv:
         buf = io.StringIO()
@@ -455,8 +458,8 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", metavar="OUT.png|svg", help="draw the rate-distortion curves (needs matplotlib: pip install 'mocodec[plot]')")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
     p.add_argument("--acl", metavar="PATH", default=None,
-                   help="run ACL's compressor (../shared/tools/acl/acl_compressor, with its bvh_to_acl.py and "
-                        "amc_to_acl.py beside it) on every clip at the report's bounds, instead of ACL's published "
+                   help="run ACL's compressor (../shared/tools/acl/acl_compressor, or the folder holding it, with "
+                        "its bvh_to_acl.py and amc_to_acl.py beside it) on every clip at the report's bounds, instead of ACL's published "
                         "figures in ../shared/anchors (which hold only the dev clips); its error column is ACL's own "
                         "report (default: the published figures)")
     p.add_argument("--json", action="store_true", help="print JSON")
