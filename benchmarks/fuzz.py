@@ -16,10 +16,11 @@ reads every file there (tests/test_fuzz_readers.py). The run prints inputs per m
 it found, per target.
 
 Targets are a registry, `TARGETS`: a name, the file suffix, the seed files and ``run(data,
-tmp)``, which writes ``data`` under the temporary folder ``tmp`` and reads it. A new target (the
-container decoder, say) is one more entry::
+tmp)``, which writes ``data`` under the temporary folder ``tmp`` and reads it, and optionally
+its own ``mutate(rnd, data) -> (mutant, ops)``. The container decoder is the target "mch5"
+(benchmarks/fuzz_container.py: its byte and structured mutations, checksums recomputed)::
 
-    TARGETS["mch5"] = Target(".mch5", seeds=lambda: [...], run=decode_archive, binary=True)
+    python benchmarks/fuzz.py --hours 8 --target mch5
 
 tests/test_fuzz_readers.py drives the same targets and mutations with hypothesis.
 """
@@ -77,6 +78,7 @@ class Target:
     seeds: Callable[[], list[tuple[str, bytes]]]
     run: Callable[[bytes, Path], object]
     binary: bool = False
+    mutate: Callable[[random.Random, bytes], tuple[bytes, list]] | None = None  # default: `random_ops` + `apply`
 
 
 def _cut_amc(data: bytes, frames: int) -> bytes:
@@ -169,11 +171,21 @@ def _run_c3d(data: bytes, tmp: Path):
     return _load(tmp / "fuzz.c3d")
 
 
+def _container():
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import fuzz_container
+
+    return fuzz_container
+
+
 TARGETS: dict[str, Target] = {
     "bvh": Target(".bvh", _bvh_seeds, _run_bvh),
     "amc": Target(".amc", _amc_seeds, _run_amc),
     "asf": Target(".asf", _asf_seeds, _run_asf),
     "c3d": Target(".c3d", _c3d_seeds, _run_c3d, binary=True),
+    # the container decoder, through Archive and the command line (its failures: fuzz_container.run)
+    "mch5": Target(".mch5", lambda: _container().seeds(), lambda data, tmp: _container().run(data, tmp), binary=True,
+                   mutate=lambda rnd, data: _container().mutate(rnd, data)),
 }
 
 
@@ -345,6 +357,14 @@ def check(name: str, data: bytes, tmp: Path, time_limit: float = 5.0, memory_fac
     return failure and failure + f" (a {len(data):,}-byte input)"
 
 
+def warm_up(names, tmp: Path) -> None:
+    """Read every seed of ``names`` once without limits: the first read of each kind imports what
+    it needs (scipy maps a few hundred MiB of address space), which is not part of any input's run."""
+    for n in names:
+        for _, seed in TARGETS[n].seeds():
+            TARGETS[n].run(seed, tmp)
+
+
 def save(name: str, data: bytes, failure: str, ops, out: Path = FOUND) -> Path:
     """Keep a failing input as a regression file ``out/<target>-<hash><suffix>`` (+ ``.txt``)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -379,16 +399,17 @@ def main(argv=None) -> int:
     print(f"fuzzing {', '.join(names)} for {seconds / 60:g} min (seed {args.seed}); failures go to {args.out}", flush=True)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        for n in names:  # the first read of each kind imports what it needs: not part of a run
-            for _, seed in seeds[n]:
-                check(n, seed, tmp, time_limit=600)
+        warm_up(names, tmp)
         i = 0
         while time.perf_counter() - start < seconds:
             name = names[i % len(names)]
             i += 1
             label, seed = rnd.choice(seeds[name])
-            ops = random_ops(rnd, name, len(seed))
-            data = apply(seed, ops)
+            if TARGETS[name].mutate is not None:
+                data, ops = TARGETS[name].mutate(rnd, seed)
+            else:
+                ops = random_ops(rnd, name, len(seed))
+                data = apply(seed, ops)
             t = time.perf_counter()
             failure = check(name, data, tmp, args.time_limit, args.memory_factor, side_bytes=8192,
                             trace=args.trace_memory)

@@ -37,7 +37,8 @@ SIDE = 8192  # the ASF or AMC a target writes beside the input
 @pytest.fixture(scope="module")
 def tmp_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("fuzz")
-    for name, target in fuzz.TARGETS.items():  # first reads import what they need
+    fuzz.warm_up(fuzz.TARGETS, d)  # first reads import what they need, outside the limits
+    for name, target in fuzz.TARGETS.items():
         for _, seed in target.seeds():
             assert fuzz.check(name, seed, d, time_limit=600, side_bytes=SIDE) is None
     return d
