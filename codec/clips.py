@@ -3,7 +3,7 @@ lossless clip (SPEC 10) `lossless_clip.LosslessDecoder`; both decode chunks, ran
 
 from __future__ import annotations
 
-from .decoder import ClipDecoder
+from .decoder import EXPANSION, ClipDecoder
 from .errors import FormatError
 from .layout import decompress
 from .lossless_clip import KIND, LosslessDecoder, meta_kind
@@ -11,11 +11,17 @@ from .lossless_clip import KIND, LosslessDecoder, meta_kind
 __all__ = ["open_decoder"]
 
 
-def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip") -> ClipDecoder:
-    """The decoder of the clip whose metadata frame this is (same arguments as `ClipDecoder`)."""
+def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip",
+                 stored_bytes: int | None = None) -> ClipDecoder:
+    """The decoder of the clip whose metadata frame this is (same arguments as `ClipDecoder`;
+    ``stored_bytes`` bounds what a clip may decode to, SPEC 7.1)."""
     kind = meta_kind(decompress(meta_frame, f"{what} metadata", dctx))
     if kind == KIND:
-        return LosslessDecoder(meta_frame, skeletons, dctx, what)
+        dec = LosslessDecoder(meta_frame, skeletons, dctx, what)
+        if stored_bytes is not None and dec.frame_count * dec.skeleton.joint_count > EXPANSION * stored_bytes:
+            raise FormatError(f"{what}: {dec.frame_count:,} frames of {dec.skeleton.joint_count} joints are more than the "
+                              f"{stored_bytes:,} bytes the clip stores can hold ({EXPANSION:,} joint-frames a byte)")
+        return dec
     if kind is not None:
         raise FormatError(f"{what}: unknown clip kind {kind!r} (written by a newer mocodec?)")
-    return ClipDecoder(meta_frame, skeletons, dctx, what)
+    return ClipDecoder(meta_frame, skeletons, dctx, what, stored_bytes=stored_bytes)

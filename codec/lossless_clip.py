@@ -23,9 +23,10 @@ from .decimal import FIXED, GENERAL, Columns, values
 from .decoder import ClipDecoder, resolve_skeleton
 from .encoder import EncodedClip
 from .errors import CorruptDataError, FormatError
-from .layout import compress, decompress
+from .layout import compress, decompress, parse_json
 from .lossless import Chunk, decode_chunk
 from .skeleton import Skeleton
+from .units import Unit
 
 __all__ = ["KIND", "TEXT_KINDS", "pack_meta", "unpack_meta", "LosslessClip", "LosslessDecoder", "meta_kind"]
 
@@ -60,7 +61,7 @@ def unpack_meta(data: bytes, what: str) -> tuple[dict, Columns, np.ndarray, list
         n = int.from_bytes(data[:4], "little")
         if 4 + n > len(data):
             raise ValueError("its JSON runs past the frame")
-        meta = json.loads(data[4 : 4 + n].decode("utf-8"))
+        meta = parse_json(data[4 : 4 + n], what)
         count = int(meta["columns"])
         lengths = [int(x) for x in meta["text_lengths"]]
     except (ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
@@ -85,8 +86,8 @@ def meta_kind(content: bytes) -> str | None:
     try:
         n = int.from_bytes(content[:4], "little")
         meta = json.loads(content[4 : 4 + n].decode("utf-8"))
-    except (ValueError, UnicodeDecodeError):
-        return None
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return None  # not a lossless clip's: the section 4 decoder says what is wrong
     return meta.get("kind") if isinstance(meta, dict) else None
 
 
@@ -139,7 +140,14 @@ class LosslessDecoder(ClipDecoder):
         self._check(meta, parts)
         self.meta = meta
         self.text_parts = parts
-        self.rate = nominal_rate(float(meta["frame_time"]))
+        try:
+            self.frame_time = float(meta["frame_time"])
+            self.unit = Unit(str(meta["unit"]["name"]), float(meta["unit"]["metres"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise FormatError(f"{what}: malformed metadata (frame_time or unit: {e})") from None
+        if not (self.frame_time > 0 and np.isfinite(1.0 / self.frame_time)):
+            raise FormatError(f"{what}: malformed metadata (frame_time must be a positive number of seconds)")
+        self.rate = nominal_rate(self.frame_time)
         self.chunk_count = int(self.starts.size)
         self._starts = self.starts.tolist()
 

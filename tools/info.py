@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from ..codec.clip import Clip
 from ..codec.kinematics import skeleton_height
+from ..formats.container import shown
 
 __all__ = ["clip_info", "format_clip_info", "markers_info", "format_markers_info"]
 
 
-def clip_info(clip: Clip, path: str = "") -> dict:
-    """A JSON-ready description of a clip: skeleton, timing, units and track statistics."""
+def clip_info(clip: Clip, path: str = "", source=None) -> dict:
+    """A JSON-ready description of a clip: skeleton, timing, units and track statistics, and
+    with ``source`` (`formats.load.Source`) what was chosen to read it: an AMC's ASF file and how
+    it was found (``asf``, ``asf_found``; None for other formats)."""
     sk = clip.skeleton
     rot_const, tr_const = clip.constant_tracks()
     has_rot = [bool(o) for o in sk.rotation_orders]
@@ -37,6 +40,9 @@ def clip_info(clip: Clip, path: str = "") -> dict:
         "constant_rotation_tracks": int(sum(1 for j in range(sk.joint_count) if has_rot[j] and rot_const[j])),
         "translation_tracks": int(has_pos.sum()),
         "constant_translation_tracks": int((has_pos & tr_const).sum()),
+        "asf": None if source is None or source.skeleton is None else str(source.skeleton),
+        "asf_found": None if source is None else source.skeleton_found,
+        "read_with": [] if source is None else source.describe(),
     }
 
 
@@ -46,9 +52,11 @@ def format_clip_info(info: dict) -> str:
     if abs(info["exact_fps"] - info["fps"]) > 1e-9:
         rate += f" (file says {info['exact_fps']:.8g} Hz, frame time {info['frame_time']:.10g} s)"
     lines = [
-        f"{info['path'] or info['name']}",
+        f"{info['path'] or shown(info['name'])}",
+        *(f"  {shown(line, 200)}" for line in info.get("read_with", [])),  # the ASF an AMC was read with
         f"  frames      {info['frame_count']} at {rate}, {info['duration_s']:.3f} s",
-        f"  skeleton    {info['joint_count']} joints, depth {info['depth']}, {info['end_site_count']} end sites, root {', '.join(info['root'])}",
+        f"  skeleton    {info['joint_count']} joints, depth {info['depth']}, {info['end_site_count']} end sites, "
+        f"root {', '.join(shown(r) for r in info['root'])}",
         f"  units       {info['units']} = {info['metres_per_unit']:g} m{unit_note}; height {info['height_m']:.2f} m",
         f"  channels    {info['channel_count']} (rotation orders {', '.join(info['rotation_orders']) or '-'})",
         f"  tracks      {info['rotation_tracks']} rotation ({info['constant_rotation_tracks']} constant), "
@@ -76,9 +84,9 @@ def markers_info(markers, path: str = "") -> dict:
 
 def format_markers_info(info: dict) -> str:
     return "\n".join([
-        f"{info['path'] or info['name']}",
+        f"{info['path'] or shown(info['name'])}",
         f"  frames      {info['frame_count']} at {info['fps']:g} Hz, {info['duration_s']:.3f} s",
-        f"  markers     {info['marker_count']} (no skeleton), e.g. {', '.join(info['labels'][:4])}",
+        f"  markers     {info['marker_count']} (no skeleton), e.g. {', '.join(shown(x) for x in info['labels'][:4])}",
         f"  units       {info['units']}",
         f"  missing     {100 * info['missing_fraction']:.1f} % of marker samples",
     ])

@@ -7,6 +7,13 @@ and their manifest entries, leaving every other file as committed. To add the ve
 version and keep the committed ones (they prove old files still decode), write them elsewhere
 (``--out DIR``) and copy the new ones in.
 Sources are CMU clips (free to redistribute): the bundled example and CMU 131_01 (cgspeed BVH).
+
+    python tests/vectors/make_vectors.py --invalid   # only the invalid vectors, from the committed valid ones
+
+``--invalid`` leaves the valid vectors as they are (re-encoding them would change their bytes
+whenever the encoder improves) and writes every invalid one from them: the damaged files, and
+the hostile ones (``hostile.py``: names that are paths, links out of the file, tiny files that
+ask for gigabytes, metadata out of range), each with its expected error in manifest.json.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from mocodec.formats.load import load_clip
 from mocodec.formats.lossless import TextFile, encode_source
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 # --out DIR writes the vectors there instead (to add new vectors and keep the committed ones)
 OUT = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else HERE
 VALID, INVALID = OUT / "valid", OUT / "invalid"
@@ -144,16 +152,36 @@ def collections(run, walk, manifest):
            [replace(one, clips=("../run30",)), two])
 
 
-def main(args=()):
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(description="write the committed test vectors")
+    ap.add_argument("only", nargs="?", choices=["collections"],
+                    help="collections: only the collection vectors (SPEC 9) and their manifest entries")
+    ap.add_argument("--invalid", action="store_true",
+                    help="only the invalid vectors of single files, from the committed valid ones (the collection "
+                         "vectors and their manifest entries are left as committed)")
+    ap.add_argument("--out", metavar="DIR", help="write the vectors under DIR instead (to add new vectors and keep the committed ones)")
+    args = ap.parse_args(argv)
     VALID.mkdir(parents=True, exist_ok=True)
     INVALID.mkdir(parents=True, exist_ok=True)
+    if args.invalid:
+        base, shared, with_dict = (VALID / f"{n}.mch5" for n in ("run30_default", "archive_shared_skeleton", "archive_dictionary"))
+        kept = {k: v for k, v in json.loads((INVALID / "manifest.json").read_text()).items() if k.startswith("collection_")}
+        make_invalid(base, shared, with_dict, kept=kept)
+        return
     run = source(load_clip(EXAMPLE), 30, VALID / "run30.bvh")
     walk = source(read_bvh(DATA / "cmu_bvh/131_01.bvh"), 20, VALID / "walk20.bvh")
-    if "collections" in args:
+    if args.only == "collections":
         manifest = json.loads((INVALID / "manifest.json").read_text())
         collections(run, walk, manifest)
         (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         return
+    base, shared, with_dict = make_valid(run, walk)
+    make_invalid(base, shared, with_dict, clips=(run, walk))
+
+
+def make_valid(run, walk):
     base = valid("run30_default", [(run, EncoderSettings(chunk_frames=16))])
     valid("run30_keys_only", [(run, EncoderSettings(max_error_mm=5.0, residuals=False, method="uniform"))])
     valid("walk20_1mm_chunks", [(walk, EncoderSettings(max_error_mm=1.0, chunk_frames=8, keyframes=7, method="uniform"))])
@@ -167,7 +195,6 @@ def main(args=()):
     with_dict = valid("archive_dictionary", [(run, small), (walk, small)], dictionary=True)
     with h5py.File(with_dict, "r") as f:
         assert "dictionary" in f, "the dictionary vector has no dictionary"
-
     # lossless: a BVH (CMU 131_01's first 40 frames, CRLF header, FIXED and STRIP columns, one
     # number and one gap that do not fit them) and an AMC (the example's first 30 frames, GENERAL
     # columns) with its ASF, in 16-frame chunks
@@ -183,9 +210,17 @@ def main(args=()):
     cut = amc.index(b"\n31\n") + 1 if b"\n31\n" in amc else amc.index(b"\n31\r\n") + 1
     (VALID / "lossless_run.amc").write_bytes(amc[:cut])
     shutil.copy(EXAMPLE_ASF, VALID / "lossless_run.asf")
-    lossless_bvh = lossless("lossless_bvh", [(VALID / "lossless_walk.bvh", "lossless_walk.bvh")])
+    lossless("lossless_bvh", [(VALID / "lossless_walk.bvh", "lossless_walk.bvh")])
     lossless("lossless_amc", [(VALID / "lossless_run.amc", "lossless_run.amc"), (VALID / "lossless_run.asf", "lossless_run.asf")])
+    return base, shared, with_dict
 
+
+def make_invalid(base, shared, with_dict, clips=None, kept=None):
+    import hostile
+
+    # a valid file with none of the optional informative metadata fields: readers must not need them
+    hostile.without_informative(base, VALID / "run30_no_informative.mch5")
+    shutil.copy(VALID / "run30_default.expected.npz", VALID / "run30_no_informative.expected.npz")
     manifest = {}
 
     def bad(name, error, match, make):
@@ -283,6 +318,7 @@ def main(args=()):
     bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", copy_then(lambda f: f.__delitem__("skeletons"), shared))
 
     # lossless: a chunk, its zstd content, its low bits, its exceptions, the metadata, the files
+    lossless_bvh = VALID / "lossless_bvh.mch5"
     def replace_row(f, row, content: bytes):
         """Row ``row`` of /frames replaced by ``content``, the index (offsets, length, CRC) kept true."""
         catalog, index = read_catalog(f)
@@ -345,7 +381,12 @@ def main(args=()):
         copy_then(edit_files(lambda files: files[0].update(path="../escape.bvh")), lossless_bvh))
     bad("lossless_wrong_sha256.mch5", "CorruptDataError", "sha256 mismatch",
         copy_then(edit_files(lambda files: files[0].update(sha256="0" * 64)), lossless_bvh))
-    collections(run, walk, manifest)
+    for name, (error, match, make) in hostile.cases(base, shared, with_dict).items():
+        bad(name, error, match, make)
+    if clips is not None:
+        collections(*clips, manifest)
+    else:
+        manifest.update(kept)
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
 
