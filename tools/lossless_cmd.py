@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..formats.acclaim import find_asf
-from ..formats.atomic import refuse_overwrite_input, write_new
+from ..formats.atomic import check_output, refuse_overwrite_input, write_new
 from ..formats.collection import INDEX_NAME, SHARD_CLIPS, Shard, shard_files, write_index
 from ..formats.container import SUFFIX, Archive, write_archive
 from ..formats.lossless import TextFile, check_relative, encode_source, relative_names
@@ -135,6 +135,7 @@ def _encode_lossless(args) -> int:
         raise InvalidParameterError("no BVH, AMC or ASF files found in " + ", ".join(map(str, given)))
     if out is not None:
         refuse_overwrite_input(out, paths)
+        check_output(out)  # claimed before any work: a folder that cannot take it, or a second encode of it, fails now
     names = relative_names(paths)
     t0 = time.perf_counter()
     if into is not None:
