@@ -50,6 +50,8 @@ def test_hostile_file_is_one_clean_error_in_bounded_time_and_memory(name, tmp_pa
                 for n in a.names:
                     a.info(n)
                     a.decode(n)
+                for f in a.files:  # a lossless file's stored source files (SPEC 10)
+                    a.read_file(f)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -59,11 +61,16 @@ def test_hostile_file_is_one_clean_error_in_bounded_time_and_memory(name, tmp_pa
     # reads the metadata, not the chunks: a damaged chunk is decode's to find)
     out = tmp_path / "out" / "clips"
     (tmp_path / "out").mkdir()
-    for argv in (["info", str(path)], ["info", "--json", str(path)], ["decode", str(path), str(out)]):
+    for argv in (["info", str(path)], ["info", "--json", str(path)], ["decode", str(path), str(out)],
+                 ["restore", str(path), str(tmp_path / "out" / "files")]):
+        if argv[0] != "restore" and "sha256" in name:
+            continue  # a source file's SHA-256 is restore's to check; its motion decodes
         status = main(argv)
         err = capsys.readouterr().err
         if status == 0 and argv[0] == "info" and "chunk" in name:
             continue
+        if argv[0] == "restore" and not name.startswith("lossless_"):
+            continue  # no source files: restore says so (another test)
         assert status == 1 and err.count("\n") == 1 and str(path) in err and "Traceback" not in err and "\x1b" not in err, err
     assert not any(tmp_path.rglob("*.bvh"))
     assert (sentinel.stat().st_mtime_ns if sentinel.exists() else None) == before
@@ -101,7 +108,8 @@ def test_the_command_line_stays_small_on_every_hostile_file(tmp_path):
         from mocodec.tools.cli import main
         out = sys.argv[1]
         for f in sys.argv[2:]:
-            for argv in (["info", f], ["decode", f, out]):
+            # a source file's SHA-256 is restore's to check (its motion decodes)
+            for argv in [["restore", f, out]] if "sha256" in f else (["info", f], ["decode", f, out]):
                 err = io.StringIO()
                 with contextlib.redirect_stderr(err):
                     code = main(argv)

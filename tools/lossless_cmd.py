@@ -262,7 +262,6 @@ def cmd_restore(args) -> int:
             raise InvalidParameterError(f"{taken[0]}: already exists; restore never overwrites a file (choose an empty folder)")
         if out.exists() and not out.is_dir():
             raise InvalidParameterError(f"{out}: is a file, expected a folder")
-        out.mkdir(parents=True, exist_ok=True)
         rows = []
         bar = ProgressBar(len(files), "restore", len(files) > 1 and sys.stderr.isatty())
         t0 = time.perf_counter()

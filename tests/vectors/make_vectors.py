@@ -373,7 +373,7 @@ def make_invalid(base, shared, with_dict, clips=None, kept=None):
 
     bad("lossless_corrupted_chunk.mch5", "CorruptDataError", "checksum mismatch", copy_then(flip_chunk, lossless_bvh))
     bad("lossless_chunk_cut_short.mch5", "CorruptDataError", "shorter than its content says", copy_then(cut_content, lossless_bvh))
-    bad("lossless_low_bits_cut_short.mch5", "CorruptDataError", "shorter than its low bits", copy_then(cut_low_bits, lossless_bvh))
+    bad("lossless_chunk_low_bits_cut_short.mch5", "CorruptDataError", "shorter than its low bits", copy_then(cut_low_bits, lossless_bvh))
     bad("lossless_exception_past_chunk.mch5", "CorruptDataError", "exception index out of range",
         copy_then(exception_past_the_chunk, lossless_bvh))
     bad("lossless_bad_metadata.mch5", "FormatError", "malformed metadata", copy_then(bad_text_lengths, lossless_bvh))
