@@ -352,6 +352,12 @@ class ClipDecoder:
             ints = np.ascontiguousarray(self._lattice_values(L, keys, ks, rs, c)[:, rows])
         return self._motion(ints, refs, None, continuous=False)  # pose() picks the hemisphere
 
+    def keyframes(self, chunks: Chunks) -> np.ndarray:
+        """``(K,)`` int64: the clip's keyframes (SPEC 5, each chunk's key rows) as frame indices,
+        from its chunk frames (a list, or a function of the chunk number)."""
+        get = self._getter(chunks)
+        return np.concatenate([self._parse(c, get(c))[1] + self.starts[c] for c in range(self.chunk_count)])
+
     def _lattice_values(self, L, keys, ks, rs, c):
         """SPEC 6.1-6.3: the lattice values n(t) of every frame of the chunk, ``(C, L)``: key
         values, the spline prediction, plus residuals (none in a keyframes-only chunk)."""

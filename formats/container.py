@@ -670,6 +670,12 @@ class Archive:
         block = self._span(name, chunks[0], chunks[-1])
         return dec.decode(lambda c: self._frame(name, c + 1, block), start, stop, name)
 
+    def keyframes(self, name: str) -> np.ndarray:
+        """``(K,)`` the clip's keyframes as frame indices (`ClipDecoder.keyframes`)."""
+        dec = self.decoder(name)
+        block = self._span(name, 0, dec.chunk_count - 1)
+        return dec.keyframes(lambda c: self._frame(name, c + 1, block))
+
     def pose(self, name: str, time: float):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds, interpolated
         between the two nearest frames (normalised lerp of rotations). Decoded chunks are kept,
