@@ -12,7 +12,6 @@ asserts that difference below 1e-12 m and three.js's error within the bound plus
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -49,11 +48,7 @@ needs_meshopt = pytest.mark.skipif(not MESHOPT, reason="the meshopt package is n
 
 @pytest.fixture(scope="module")
 def web():
-    reason = threejs.missing()
-    if reason:
-        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-            pytest.fail(f"browser tests cannot run in CI: {reason}")
-        pytest.skip(reason)
+    threejs.require()
     if not CLIPS[0][1].exists():
         pytest.skip(f"no dev clips at {DATA}")
     return threejs

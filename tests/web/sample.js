@@ -5,27 +5,12 @@
 // in "#fps=HZ&frames=N" for files without mocodec's extras).
 // Environment: MOCODEC_CHROMIUM (default /usr/bin/chromium), MOCODEC_TIMEOUT_MS (default 120000).
 "use strict";
-const fs = require("fs");
-const os = require("os");
-const path = require("path");
-const { chromium } = require("playwright-core");
-
-const FLAGS = [
-  "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-  "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
-  "--disable-default-apps", "--disable-extensions",
-];
+const { withBrowser } = require("./browser");
 
 (async () => {
   const [base, ...files] = process.argv.slice(2);
   const timeout = Number(process.env.MOCODEC_TIMEOUT_MS || 120000);
-  const profile = fs.mkdtempSync(path.join(os.tmpdir(), "mocodec-chromium-"));
-  const context = await chromium.launchPersistentContext(profile, {
-    executablePath: process.env.MOCODEC_CHROMIUM || "/usr/bin/chromium",
-    headless: true,
-    args: FLAGS,
-  });
-  try {
+  await withBrowser(async (context) => {
     const page = context.pages()[0] || await context.newPage();
     page.setDefaultTimeout(timeout);
     let problems = [];
@@ -46,10 +31,7 @@ const FLAGS = [
       problems = [];
       process.stdout.write(JSON.stringify(result) + "\n");
     }
-  } finally {
-    await context.close();
-    fs.rmSync(profile, { recursive: true, force: true });
-  }
+  });
 })().catch((e) => {
   console.error(String(e && e.stack || e));
   process.exit(1);

@@ -3,10 +3,11 @@
 The reusable half of the browser tests (and of benchmarks that score other tools' files the same
 way): `serve` puts a folder of files, the sampling page (``harness/``) and the npm packages
 (``node_modules/``, from ``npm ci`` in this folder) on 127.0.0.1; `sample` drives Debian's
-chromium through the page with ``sample.js`` (playwright-core) and returns, per file, the world
-matrix of every node at every source frame time; `validate` runs the Khronos glTF-Validator.
+chromium through the page with ``sample.js`` (playwright-core; ``browser.js`` launches it, for
+``view.js`` too) and returns, per file, the world matrix of every node at every source frame
+time; `validate` runs the Khronos glTF-Validator.
 Nothing is fetched from the internet. `missing` says what is not installed (the tests skip with
-that reason, or fail under CI=true).
+that reason, or fail under CI=true: `require`).
 """
 
 from __future__ import annotations
@@ -40,6 +41,18 @@ def missing() -> str | None:
     if not (Path(CHROMIUM).exists() or shutil.which(CHROMIUM)):
         return f"chromium is not installed at {CHROMIUM} (Debian: apt-get install chromium; or set MOCODEC_CHROMIUM)"
     return None
+
+
+def require() -> None:
+    """In a test: skip it, saying what is missing, when the harness cannot run here; fail it
+    instead under CI=true (CI installs everything, so a missing piece is a broken setup)."""
+    import pytest
+
+    reason = missing()
+    if reason:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"browser tests cannot run in CI: {reason}")
+        pytest.skip(reason)
 
 
 class _Quiet(http.server.SimpleHTTPRequestHandler):
