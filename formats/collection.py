@@ -228,7 +228,7 @@ class Collection:
     """A collection read like one file: ``with Archive(folder) as a: a.decode(a.names[0])``
     (`container.Archive` makes one for a collection folder, ``opener`` itself: it opens a shard).
 
-    ``names`` lists every clip, shard by shard; ``decode``, ``pose``, ``info`` and ``decoder``
+    ``names`` lists every clip, shard by shard; ``decode``, ``pose``, ``keyframes``, ``info`` and ``decoder``
     take a clip name as `Archive`'s do. A shard is opened when one of its clips is first read
     (at most OPEN_SHARDS stay open), and checked then: size, catalog CRC-32, clip names.
     ``frames_of(name)`` and ``shard_of(name)`` answer from the index without opening a shard.
@@ -311,6 +311,9 @@ class Collection:
 
     def pose(self, name: str, time: float):
         return self._arc(name).pose(name, time)
+
+    def keyframes(self, name: str):
+        return self._arc(name).keyframes(name)
 
     def info(self, name: str) -> dict:
         return self._arc(name).info(name) | {"shard": self.shard_of(name).file}
