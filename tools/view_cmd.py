@@ -10,6 +10,7 @@ made on first request).
 
 from __future__ import annotations
 
+import errno
 import http.server
 import ipaddress
 import json
@@ -98,16 +99,23 @@ class ViewServer(http.server.ThreadingHTTPServer):
             return
         print(f"mocodec view: error answering {client_address[0]}: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
 
-    def __init__(self, address, scene: Scene):
+    def __init__(self, address, scene: Scene | None = None):
         super().__init__(address, _Handler)
-        self.scene = scene
         self.assets = _assets()
-        self.scene_bytes = json.dumps(scene.scene_json()).encode()
+        if scene is not None:
+            self.show(scene)
         host, port = self.server_address[:2]
         self.url = f"http://{host}:{port}/" if ":" not in host else f"http://[{host}]:{port}/"
         self.hosts = None
         if _loopback(host):
             self.hosts = {f"{h}:{port}" for h in ("127.0.0.1", "localhost", "[::1]", host)}
+
+
+    def show(self, scene: Scene) -> None:
+        """What to serve (before `serve_forever`: the port is taken first, so that a port in use
+        is found before the inputs are read and encoded)."""
+        self.scene = scene
+        self.scene_bytes = json.dumps(scene.scene_json()).encode()
 
 
 def _loopback(host: str) -> bool:
@@ -117,15 +125,19 @@ def _loopback(host: str) -> bool:
         return host == "localhost"
 
 
-def make_server(scene: Scene, host: str = "127.0.0.1", port: int = 0) -> ViewServer:
-    """The viewer's HTTP server bound to ``host:port`` (0: any free port), not yet serving."""
+def make_server(scene: Scene | None, host: str = "127.0.0.1", port: int = 0) -> ViewServer:
+    """The viewer's HTTP server bound to ``host:port`` (0: any free port), not yet serving;
+    ``scene`` None: given later with `ViewServer.show`."""
     if not 0 <= port <= 65535:
         raise InvalidParameterError(f"--port must be 0 to 65535, got {port}")
     try:
         return ViewServer((host, port), scene)
     except OSError as e:
-        raise InvalidParameterError(f"cannot serve on {host}:{port}: {e.strerror or e} "
-                                    "(choose another --port, or 0 for any free one)") from None
+        if e.errno == errno.EADDRINUSE:
+            what = "choose another --port, or 0 for any free one"
+        else:  # not an address of this machine, or not an address at all
+            what = "--host must be an address of this machine, such as the default 127.0.0.1"
+        raise InvalidParameterError(f"cannot serve on {host}:{port}: {e.strerror or e} ({what})") from None
 
 
 def cmd_view(args) -> int:
@@ -134,9 +146,13 @@ def cmd_view(args) -> int:
         raise InvalidParameterError(f"--strip must be 0 or more keyframes, got {args.strip}")
     if not 0 <= args.port <= 65535:
         raise InvalidParameterError(f"--port must be 0 to 65535, got {args.port}")
-    scene = build_scene(args, args.files, bound, strip=args.strip, compare=args.compare,
-                        interpolation=args.interpolation.upper(), say=lambda s: print(s, flush=True))
-    server = make_server(scene, args.host, args.port)
+    server = make_server(None, args.host, args.port)
+    try:
+        server.show(build_scene(args, args.files, bound, strip=args.strip, compare=args.compare,
+                                interpolation=args.interpolation.upper(), say=lambda s: print(s, flush=True)))
+    except BaseException:
+        server.server_close()
+        raise
     if not _loopback(args.host):
         print(f"note: serving on {args.host}, not loopback: anyone who can reach this machine can see the page",
               file=sys.stderr)

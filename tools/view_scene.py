@@ -254,7 +254,7 @@ def build_scene(args, files, bound_mm: float | None, strip: int = STRIP_DEFAULT,
         return g, True
 
     for path in map(Path, files):
-        if is_container(path):
+        if is_container(path) or path.suffix.lower() == ".mch5":  # Archive says what is wrong with a broken one
             with Archive(path) as arc:
                 name = pick_clip(arc, args.clip)
                 info = arc.info(name)
