@@ -1,7 +1,8 @@
 """`mocodec view`: what the server sends (checked against the codec's and the engine's own
 measurements and an independent forward kinematics), how it serves it, the command's errors and
 Ctrl-C, and the page itself in headless Chromium (it plays, the frames advance, the console
-stays clean, nothing is fetched from elsewhere), which saves docs/figures/viewer.png.
+stays clean, nothing is fetched from elsewhere) and takes a screenshot: to the path in
+MOCODEC_SCREENSHOT when set (docs/engines.md's picture is made so), else a temporary file.
 
 The browser test needs node, the npm packages of tests/web (`npm ci` there) and chromium; without
 them it skips and says what is missing, except under CI=true, where it fails."""
@@ -19,6 +20,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +43,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "web"))
 import threejs  # noqa: E402  (the browser harness: what is missing, where chromium is)
 
 EXAMPLE = example_path()  # CMU 09_06, a run: 141 frames at 120 Hz, shipped with mocodec
-SCREENSHOT = REPO / "docs" / "figures" / "viewer.png"
 
 
 def scene_for(*argv, say=lambda s: None):
@@ -231,6 +232,19 @@ def test_a_mch5_file_without_its_source_is_shown_alone_and_says_why(tmp_path):
     assert [f.kind for f in g.figures] == ["decoded", "engine"] and "does not match: it has 141 frames, the clip 40" in g.notes[0]
 
 
+def test_a_collection_is_shown_like_a_file(tmp_path):
+    for f in EXAMPLE.parent.glob("09*"):
+        shutil.copy(f, tmp_path / f.name)
+    coll = tmp_path / "coll"
+    assert main(["encode", str(tmp_path / EXAMPLE.name), "--into", str(coll), "--max-error", "10mm"]) == 0
+    scene = scene_for(coll, "--strip", "0")
+    (g,) = scene.groups
+    assert [f.kind for f in g.figures] == ["source", "decoded", "engine"] and g.notes == [] and g.bound_mm == 10.0
+    with Archive(coll) as a:
+        assert scene.figure_data(1)["keys"] == a.keyframes(a.names[0]).tolist()
+        assert len(a.keyframes(a.names[0])) == a.decoder(a.names[0]).meta["keyframe_count"]
+
+
 def test_archive_and_decoder_keyframes_agree(data_dir, tmp_path):
     clip = load_clip(data_dir / "hdm05/amc/HDM_bd_depositFloorR_001_120.amc")
     enc = encode(clip, EncoderSettings(max_error_mm=10.0, chunk_frames=64))
@@ -276,20 +290,29 @@ def test_bad_input_is_one_line_before_anything_is_served(argv, message, tmp_path
     assert len(lines) == 1 and lines[0].startswith("mocodec view: error:") and message in lines[0], err
 
 
-def test_a_port_in_use_is_a_clear_error(capsys):
+def test_a_port_in_use_is_a_clear_error_before_anything_is_encoded(capsys):
     scene = scene_for(EXAMPLE, "--strip", "0")
     with serving(scene) as server:
         port = server.server_address[1]
         assert main(["view", "--no-open", "--port", str(port), str(EXAMPLE), "--strip", "0"]) == 1
-    err = capsys.readouterr().err
+    out, err = capsys.readouterr()
     assert f"cannot serve on 127.0.0.1:{port}" in err and "choose another --port" in err
+    assert "encoded" not in out  # the port is taken first: a busy one costs no encoding
+    assert main(["view", "--no-open", "--host", "192.0.2.1", str(EXAMPLE)]) == 1  # TEST-NET-1: not this machine's
+    assert "--host must be an address of this machine" in capsys.readouterr().err
 
 
 @contextlib.contextmanager
-def viewer_process(*argv):
-    """`mocodec view --no-open --port 0 ...` in a child process: yields (process, page URL)."""
+def viewer_process(*argv, browser=None):
+    """`mocodec view --no-open --port 0 ...` in a child process: yields (process, page URL). With
+    ``browser`` (a BROWSER command for Python's webbrowser), without --no-open."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "mocodec.tools.cli", "view", "--no-open", "--port", "0", *map(str, argv)],
+    opening = []
+    if browser is None:
+        opening = ["--no-open"]
+    else:
+        env["BROWSER"] = browser
+    proc = subprocess.Popen([sys.executable, "-m", "mocodec.tools.cli", "view", *opening, "--port", "0", *map(str, argv)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         url, seen = None, []
@@ -322,6 +345,19 @@ def test_ctrl_c_stops_the_server_cleanly():
         out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0
     assert "mocodec view: stopped" in out and err == ""
+
+
+def test_the_page_opens_in_the_users_browser(tmp_path):
+    """Without --no-open the address goes to the user's browser (Python's webbrowser, which a
+    BROWSER command overrides: here one that writes down what it was given)."""
+    seen = tmp_path / "opened.txt"
+    script = tmp_path / "browser.py"
+    script.write_text(f"import sys\nopen({str(seen)!r}, 'w').write(sys.argv[1])\n")
+    with viewer_process(EXAMPLE, "--strip", "0", browser=f"{sys.executable} {script} %s") as (proc, url):
+        deadline = time.monotonic() + 30
+        while not (seen.exists() and seen.read_text()) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert seen.exists() and seen.read_text() == url
 
 
 # -- the page, in a real browser ---------------------------------------------------------------------
@@ -357,7 +393,11 @@ def test_the_page_plays_in_chromium_and_saves_the_screenshot(browser, tmp_path):
     assert seen["compared"]["compare"] == "both" and sorted(seen["compared"]["loaded"]) == [0, 1, 2]
     # the strip's 4th pose seeks to its keyframe, paused
     assert seen["clicked"]["frame"] == seen["cell"]["frame"] and not seen["clicked"]["playing"]
+    # the watch on requests catches one for elsewhere (the script makes it on purpose, at the end)
+    # (and blocked: it fails to resolve)
+    assert "left the server: http://mocodec-probe.invalid/x" in seen["probe"]
+    assert "request failed: http://mocodec-probe.invalid/x" in seen["probe"]
     png = shot.read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and int.from_bytes(png[16:20], "big") == 1280
-    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copy(shot, SCREENSHOT)
+    if os.environ.get("MOCODEC_SCREENSHOT"):
+        shutil.copy(shot, os.environ["MOCODEC_SCREENSHOT"])

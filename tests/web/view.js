@@ -5,9 +5,10 @@
 // wheel on the stage, scrubbed: after a click a quarter along the error chart (axis: its time
 // axis), slowed: after choosing 0.5x, compared: after "both", clicked: after clicking the strip's
 // 4th pose (cell), problems: [console errors and warnings, page errors, failed requests, requests
-// that left the page's server]}.
+// that left the page's server], probe: what problems caught of a request to elsewhere the script
+// itself makes at the end}.
 "use strict";
-const { withBrowser } = require("./browser");
+const { FLAGS, withBrowser } = require("./browser");
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
@@ -15,15 +16,19 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
   const [url, shot, width = "1280", height = "860"] = process.argv.slice(2);
   const origin = new URL(url).origin;
   const viewport = { width: Number(width), height: Number(height) };
+  // every host name but the page's resolves to nothing: a request meant for elsewhere fails here
+  // (and is reported below) instead of reaching the internet
+  const args = [...FLAGS, `--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE ${new URL(url).hostname}`];
   await withBrowser(async (context) => {
+    const problems = [];
+    // every request of the browser context (pages, workers), not only the page's own
+    context.on("request", (r) => { if (!r.url().startsWith(origin + "/") && !r.url().startsWith("data:")) problems.push(`left the server: ${r.url()}`); });
     const page = context.pages()[0] || await context.newPage();
     await page.setViewportSize(viewport);
     page.setDefaultTimeout(60000);
-    const problems = [];
     page.on("console", (m) => { if (m.type() === "error" || m.type() === "warning") problems.push(`${m.type()}: ${m.text()}`); });
     page.on("pageerror", (e) => problems.push(`page error: ${e}`));
     page.on("requestfailed", (r) => problems.push(`request failed: ${r.url()}`));
-    page.on("request", (r) => { if (!r.url().startsWith(origin) && !r.url().startsWith("data:")) problems.push(`left the server: ${r.url()}`); });
     await page.goto(url);
     await page.waitForFunction(() => window.viewer && window.viewer.state().ready);
     const state = () => page.evaluate(() => window.viewer.state());
@@ -68,8 +73,13 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
     await sleep(100);
     const clicked = await state();
     await page.screenshot({ path: shot });
-    process.stdout.write(JSON.stringify({ samples, before, orbited, scrubbed, axis, slowed, compared, clicked, cell, problems }) + "\n");
-  });
+    // the watch on requests works: a request for elsewhere, made on purpose, is caught (and blocked)
+    const seenBefore = problems.length;
+    await page.evaluate(() => fetch("http://mocodec-probe.invalid/x").catch(() => null));
+    await sleep(100);
+    const probe = problems.splice(seenBefore);
+    process.stdout.write(JSON.stringify({ samples, before, orbited, scrubbed, axis, slowed, compared, clicked, cell, problems, probe }) + "\n");
+  }, { args });
 })().catch((e) => {
   console.error(String(e && e.stack || e));
   process.exit(1);
