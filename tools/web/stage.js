@@ -13,6 +13,7 @@ export class Camera {
     this.distance = 5;     // metres from the target
     this.target = [0, 1, 0];
     this.fov = 40 * Math.PI / 180;  // vertical
+    this.shift = 0;        // lens shift: the target is drawn this many pixels right of the middle
   }
 
   // the camera's basis for a viewport of w x h pixels
@@ -24,7 +25,7 @@ export class Camera {
     const r = normalize(cross(f, [0, 1, 0]));
     const u = cross(r, f);
     const focal = (h / 2) / Math.tan(this.fov / 2);
-    return { eye, f, r, u, focal, cx: w / 2, cy: h / 2 };
+    return { eye, f, r, u, focal, cx: w / 2 + this.shift, cy: h / 2 };
   }
 }
 
@@ -107,8 +108,9 @@ export function headOf(skeleton) {
   return tip < 0 ? null : [head, tip];
 }
 
-// Figures: [{pose: Float32Array(3V), parents, colour, head, offset: [x, y, z]}]. Bones of every
-// figure are sorted by depth so that nearer ones cover farther ones; shadows first.
+// Figures: [{pose: Float32Array(3V), parents, colour, head, offset: [x, y, z], anchor}]. Bones of
+// every figure are sorted by depth so that nearer ones cover farther ones; shadows first, as wide
+// as the figure's anchor point (its hips, say: not a root left behind at the origin) is near.
 export function drawFigures(ctx, c, figures, { scale = 1, shadows = true } = {}) {
   const items = [];
   for (const fig of figures) {
@@ -119,7 +121,8 @@ export function drawFigures(ctx, c, figures, { scale = 1, shadows = true } = {})
       cam[i] = view(c, ...world[i]);
     }
     if (shadows) {  // one path per figure, so that overlapping bones do not darken it
-      const r = view(c, world[0][0], 0, world[0][2]);
+      const a = world[fig.anchor || 0];
+      const r = view(c, a[0], 0, a[2]);
       if (r[2] > NEAR) {
         ctx.strokeStyle = "rgba(51,65,85,0.12)";
         ctx.lineCap = "round";

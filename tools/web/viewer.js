@@ -139,20 +139,47 @@ function placed(p, pose) {
   return out;
 }
 
-function fit() {
+// the camera that shows every figure: from the side the figures walk towards, turned a little
+// (less for a long row, whose near end would grow; `turn` false keeps the user's angles), as near
+// as keeps each figure's box (its spacing wide, a little deep, its height tall) inside the stage
+// right of the legend
+function fit(turn = true) {
   const places = placements();
   const g = app.groups[0];
-  const width = places.reduce((s, p) => s + p.g.spacing, 0) + 0.4 * (app.groups.length - 1);
   const height = Math.max(...app.groups.map((x) => x.height));
   const canvas = $("stage");
-  const aspect = Math.max(0.5, canvas.clientWidth / Math.max(1, canvas.clientHeight));
+  const w = Math.max(1, canvas.clientWidth), h = Math.max(1, canvas.clientHeight);
   const c = app.camera;
-  const tanV = Math.tan(c.fov / 2), tanH = tanV * aspect;
-  c.distance = Math.max((width / 2 + 0.3) / tanH, (height / 2 + 0.3) / tanV) * 1.04 + 0.3;
-  // from the side the figures walk towards, turned a little (less for a long row, whose far end would shrink)
-  c.yaw = Math.atan2(g.travel[0], g.travel[1]) + 0.5 * Math.min(1, 3 / places.length);
-  c.pitch = 0.3;
+  if (turn) {
+    c.yaw = Math.atan2(g.travel[0], g.travel[1]) + 0.5 * Math.min(1, 3 / places.length);
+    c.pitch = 0.3;
+  }
   c.target = [0, height * 0.48, 0];
+  const [sx, sz] = g.side, [tx, tz] = g.travel;
+  const corners = places.flatMap((p) => [-1, 1].flatMap((a) => [-1, 1].flatMap((b) => [0, p.g.height + 0.2].map((y) => [
+    p.at[0] + a * (p.g.spacing / 2) * sx + b * 0.3 * tx, y, p.at[2] + a * (p.g.spacing / 2) * sz + b * 0.3 * tz]))));
+  // the figures go right of the legend (the lens shifted to the middle of what is left)
+  const m = 0.04 * Math.min(w, h);
+  const box = canvas.getBoundingClientRect(), lg = $("legend").getBoundingClientRect();
+  const left = Math.min(0.4 * w, Math.max(m, lg.right - box.left + m / 2));
+  c.shift = (left + w - m) / 2 - w / 2;
+  const inside = () => {
+    const cam = c.frame(w, h);
+    return corners.every((q) => { const s = project(cam, q); return s && s[0] >= left && s[0] <= w - m && s[1] >= m && s[1] <= h - m; });
+  };
+  // the nearest distance at which every corner is inside (bisection), then the lens shifted to
+  // centre what is drawn (a turned row is larger at its near end), twice
+  for (let round = 0; round < 3; round++) {
+    let near = 0.5, far = 200;
+    for (let i = 0; i < 40; i++) {
+      c.distance = (near + far) / 2;
+      if (inside()) far = c.distance; else near = c.distance;
+    }
+    c.distance = far;
+    if (round === 2) break;
+    const xs = corners.map((q) => project(c.frame(w, h), q)[0]);
+    c.shift += (left + w - m) / 2 - (Math.min(...xs) + Math.max(...xs)) / 2;
+  }
 }
 
 function drawStage() {
@@ -192,7 +219,7 @@ function drawStage() {
     for (let i = 0; i < pose.length; i += 3) { pose[i] += dx; pose[i + 2] += dz; top = Math.max(top, pose[i + 1]); }
     const a = 3 * p.g.anchor;
     labels.push({ at: [pose[a], top + 0.16, pose[a + 2]], text: p.f.label.replace(/^source: .*/, "source"), colour: p.colour });
-    figures.push({ pose, parents: p.g.bones, colour: p.colour, head: p.g.head, offset: [0, 0, 0] });
+    figures.push({ pose, parents: p.g.bones, colour: p.colour, head: p.g.head, offset: [0, 0, 0], anchor: p.g.anchor });
   }
   // the camera's target: the middle of the figures' anchors
   let sx = 0, sz = 0;
@@ -234,7 +261,8 @@ function drawPose(ctx, frame, cell) {
   ctx.save();
   ctx.translate(cell.x, cell.y);
   const cam = c.frame(cell.w, cell.h);
-  drawFigures(ctx, cam, [{ pose, parents: g.bones, colour: COLOURS.source, head: g.head, offset: [0, -g.ground_y, 0] }], { scale: 1.25 });
+  drawFigures(ctx, cam, [{ pose, parents: g.bones, colour: COLOURS.source, head: g.head, offset: [0, -g.ground_y, 0], anchor: g.anchor }],
+    { scale: 1.25 });
   ctx.restore();
 }
 
@@ -336,8 +364,11 @@ async function setCompare(mode) {
   app.compare = mode;
   $("compare").value = mode;
   legend();
+  fit(false);  // more or fewer figures: the same angles, the distance that shows them
   app.dirty = true;
   await loadVisible();
+  legend();
+  fit(false);
 }
 
 // -- input -----------------------------------------------------------------------------------------
@@ -440,6 +471,7 @@ async function main() {
   legend();
   fit();
   await loadVisible();
+  fit();  // again with the legend's final size
   app.dirty = true;
   app.ready = true;
   requestAnimationFrame(tick);
