@@ -32,6 +32,7 @@ from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.codec.engine import engine_keys
 from mocodec.codec.keyframes import insertion_order
 from mocodec.codec.metrics import shell_errors, world_points
+from mocodec.formats.atomic import source_record
 from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
 from mocodec.tools.cli import build_parser, example_path, main
@@ -195,7 +196,7 @@ def test_a_mch5_file_is_shown_with_its_source_beside_it(tmp_path):
     for f in EXAMPLE.parent.glob("09*"):
         shutil.copy(f, folder / f.name)
     clip = load_clip(folder / EXAMPLE.name)
-    src = {"file": EXAMPLE.name, "bytes": (folder / EXAMPLE.name).stat().st_size}
+    src = source_record(folder / EXAMPLE.name)  # name, size and SHA-256, as encode records them
     write_archive(folder / "run.mch5", [encode(clip, EncoderSettings(max_error_mm=5.0), source=src)])
     scene = scene_for(folder / "run.mch5")
     (g,) = scene.groups
@@ -215,16 +216,17 @@ def test_a_mch5_file_without_its_source_is_shown_alone_and_says_why(tmp_path):
     clip = load_clip(EXAMPLE)
     for name, src in (("none.mch5", None), ("away.mch5", {"file": "missing.amc"}),
                       ("escape.mch5", {"file": "../" + EXAMPLE.name}), ("abs.mch5", {"file": str(EXAMPLE)}),
-                      ("other.mch5", {"file": EXAMPLE.name, "bytes": 12})):
+                      ("other.mch5", {"file": EXAMPLE.name, "bytes": 12}),
+                      ("hash.mch5", {"file": EXAMPLE.name, "bytes": EXAMPLE.stat().st_size, "sha256": "0" * 64})):
         write_archive(tmp_path / name, [encode(clip.frames(0, 40), EncoderSettings(max_error_mm=10.0), source=src)])
     shutil.copy(EXAMPLE, tmp_path / EXAMPLE.name)  # beside them, but not the clip they were made from
     shutil.copy(EXAMPLE.parent / "09-run.asf", tmp_path / "09-run.asf")
     for name, why in (("none.mch5", "does not name its source"), ("away.mch5", "is not beside it"),
                       ("escape.mch5", "not a plain file name"), ("abs.mch5", "not a plain file name"),
-                      ("other.mch5", "not the file it was encoded from")):
+                      ("other.mch5", "not the file it was encoded from"), ("hash.mch5", "not the file it was encoded from")):
         (g,) = scene_for(tmp_path / name).groups
         assert [f.kind for f in g.figures] == ["decoded", "engine"], name
-        assert len(g.notes) == 1 and why in g.notes[0], g.notes
+        assert len(g.notes) == 1 and why in g.notes[0] and g.notes[0].isprintable(), g.notes
     # beside it and the same bytes, but 141 frames against the 40 encoded: not its source either
     write_archive(tmp_path / "cut.mch5", [encode(clip.frames(0, 40), EncoderSettings(max_error_mm=10.0),
                                                  source={"file": EXAMPLE.name, "bytes": EXAMPLE.stat().st_size})])

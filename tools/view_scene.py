@@ -28,8 +28,10 @@ from ..codec.keyframes import insertion_order
 from ..codec.kinematics import forward_kinematics
 from ..codec.metrics import ACL_SHELL_MM, shell_from_world, vertex_names
 from ..codec.units import UNITS
+from ..formats.atomic import is_source, source_record
 from ..formats.container import Archive
 from ..formats.load import load_clip
+from ..formats.names import name_problem, shown
 from .codec_cmd import is_container, pick_clip
 from .inputs import read_input
 
@@ -199,20 +201,20 @@ def _strip(clip: Clip, count: int) -> list[int]:
 
 def _source_beside(path: Path, meta: dict, args):
     """The clip a .mch5 clip was encoded from, when its file (by the name the .mch5 records) is
-    beside it and matches; else (None, a note saying why not)."""
+    beside it and is that file (`atomic.is_source`); else (None, a note saying why not)."""
     source = meta.get("source")
     name = source.get("file") if isinstance(source, dict) else None
     if not isinstance(name, str) or not name:
         return None, "the file does not name its source; showing the decoded motion alone"
-    # a name read from the file: a plain file name in the same folder, nothing else
-    if name != Path(name).name or "/" in name or "\\" in name or name in (".", "..") or len(name) > 255:
-        return None, f"its recorded source name {name[:80]!r} is not a plain file name; showing the decoded motion alone"
+    # a name read from the file: a plain file name in the same folder, nothing else; printed escaped
+    if name_problem(name) or name != Path(name).name:
+        return None, f"its recorded source name {shown(name)!r} is not a plain file name; showing the decoded motion alone"
     candidate = path.parent / name
     if not candidate.is_file():
-        return None, f"its source {name} is not beside it; showing the decoded motion alone"
-    if isinstance(source.get("bytes"), int) and candidate.stat().st_size != source["bytes"]:
-        return None, (f"{name} beside it is not the file it was encoded from ({candidate.stat().st_size:,} bytes, "
-                      f"the record says {source['bytes']:,}); showing the decoded motion alone")
+        return None, f"its source {shown(name)} is not beside it; showing the decoded motion alone"
+    if not is_source(candidate, source):  # name, size and (where recorded) SHA-256, as decode checks
+        return None, (f"{shown(name)} beside it is not the file it was encoded from (its size or SHA-256 is another); "
+                      "showing the decoded motion alone")
     # read it as it was read for encoding: the clip's rate (AMC stores none) and unit
     if candidate.suffix.lower() == ".amc":
         return load_clip(candidate, asf=args.asf, fps=1.0 / float(meta["frame_time"])), None
@@ -263,7 +265,7 @@ def build_scene(args, files, bound_mm: float | None, strip: int = STRIP_DEFAULT,
                 meta = arc.decoder(name).meta
             src, note = _source_beside(path, meta, args)
             if src is not None and (why := _mismatch(src, decoded)):
-                note = f"{meta['source']['file']} beside it does not match: {why}; showing the decoded motion alone"
+                note = f"{shown(meta['source']['file'])} beside it does not match: {why}; showing the decoded motion alone"
                 src = None
             settings_bound = (info.get("config") or {}).get("settings", {}).get("max_error_mm")
             bound = bound_mm if bound_mm is not None else float(settings_bound or meta.get("max_error_mm") or 0.1)
@@ -291,7 +293,7 @@ def build_scene(args, files, bound_mm: float | None, strip: int = STRIP_DEFAULT,
                 continue  # the same file twice
             encoded.add(g.id)
             t = time.perf_counter()
-            enc = encode(clip, EncoderSettings(max_error_mm=bound), source={"file": path.name, "bytes": path.stat().st_size})
+            enc = encode(clip, EncoderSettings(max_error_mm=bound), source=source_record(path))
             seconds = time.perf_counter() - t
             dec = ClipDecoder(enc.frames[0], what=str(path))  # the bytes a .mch5 file would hold
             decoded = dec.decode(enc.frames[1:])
