@@ -210,6 +210,11 @@ class LosslessDecoder(ClipDecoder):
         out[:, self.value_columns[keep]] = text_values[:, keep]
         return out
 
+    def keyframes(self, chunks) -> np.ndarray:
+        """Every frame: a lossless clip stores each frame's numbers exactly (no keys, no
+        interpolation), so each frame is its own key."""
+        return np.arange(self.frame_count, dtype=np.int64)
+
     def chunk(self, c: int, frame: bytes, out=None):
         """Local rotations ``(L, J, 4)`` (sign-continuous) and translations ``(L, J, 3)`` of chunk c."""
         v = self.values(c, frame)

@@ -131,6 +131,7 @@ def test_a_lossless_collection_grows_decodes_and_restores(tmp_path, capsys):
         clip = a.decode("131_02")
         np.testing.assert_array_equal(clip.rotations, ref.rotations)
         assert a.info("09_06-run")["kind"] == "lossless"
+        np.testing.assert_array_equal(a.keyframes("131_02"), np.arange(ref.frame_count))  # every frame kept exactly
     capsys.readouterr()
     assert main(["info", str(coll)]) == 0
     head = capsys.readouterr().out.splitlines()[0]
