@@ -1,5 +1,5 @@
 """Which decoder a clip's metadata frame calls for: section 4's `decoder.ClipDecoder`, or for a
-lossless clip (SPEC 10) `lossless_clip.LosslessDecoder`; both decode chunks, ranges and poses."""
+lossless clip (SPEC 11) `lossless_clip.LosslessDecoder`; both decode chunks, ranges and poses."""
 
 from __future__ import annotations
 

@@ -611,7 +611,7 @@ class EncodedClip:
     meta: dict  # the metadata frame's fields (SPEC 4)
     raw_bytes: int  # 7 float32 per joint per frame: the raw basis
 
-    lossless = False  # a lossless clip (SPEC 10) is `lossless_clip.LosslessClip`
+    lossless = False  # a lossless clip (SPEC 11) is `lossless_clip.LosslessClip`
 
     @property
     def size(self) -> int:

@@ -1,4 +1,4 @@
-"""A lossless clip (SPEC.md section 10): its metadata frame, and its decoder to motion.
+"""A lossless clip (SPEC.md section 11): its metadata frame, and its decoder to motion.
 
 The metadata frame of a lossless clip is ``u32 n``, ``n`` bytes of JSON with ``"kind":
 "lossless"``, a 12-byte record per column (its number style and channel), then the source

@@ -251,7 +251,7 @@ class Collection:
         self._frames = {n: t for s in self.shards for n, t in zip(s.clips, s.frames)}
         self.names = [n for s in self.shards for n in s.clips]
         self._open: OrderedDict = OrderedDict()
-        self._files: dict | None = None  # stored source file -> shard (SPEC 10.1), found when first asked
+        self._files: dict | None = None  # stored source file -> shard (SPEC 11.1), found when first asked
 
     def __enter__(self):
         return self
@@ -321,7 +321,7 @@ class Collection:
 
     @property
     def files(self) -> list[str]:
-        """Every stored source file (SPEC 10.1), shard by shard (opens each shard); a path is
+        """Every stored source file (SPEC 11.1), shard by shard (opens each shard); a path is
         unique over the collection (FormatError when two shards store it)."""
         return list(self._file_shards())
 

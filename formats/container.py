@@ -44,7 +44,7 @@ FORMAT_NAME = "mocodec"
 SUFFIX = ".mch5"
 
 
-TEXT_EXPANSION = 4096  # a text file holds at most this many bytes per stored byte, plus 1 MiB (SPEC 10.1)
+TEXT_EXPANSION = 4096  # a text file holds at most this many bytes per stored byte, plus 1 MiB (SPEC 11.1)
 
 def _fixed(text: str):
     import h5py
@@ -72,7 +72,7 @@ def write_archive(path, clips: list[EncodedClip], dictionary: bool | None = None
     repeats). ``share_skeletons``: store a skeleton two or more clips share once (SPEC 4.1);
     False keeps every clip's frames exactly as the encoder made them (with ``dictionary=False``).
     ``texts``: source files kept as bytes (``.path``, ``.data``: `formats.lossless.TextFile`),
-    which `Archive.read_file` gives back beside the lossless clips' sources (SPEC 10).
+    which `Archive.read_file` gives back beside the lossless clips' sources (SPEC 11).
 
     Returns ``{"names": [...], "clip_bytes": [...]`` (each clip's stored frames, after shared
     skeletons and the dictionary), ``"skeletons", "skeleton_count", "dictionary", "catalog"``
@@ -124,7 +124,7 @@ def _archive_image(clips: list[EncodedClip], dictionary: bool | None, names: lis
             frames = [enc.meta_frame(meta, level)] + frames[1:]
         stored.append(frames)
     # many clips: a zstd dictionary trained on their own frames, stored once (SPEC 3.1)
-    # (a lossless chunk's zstd frame is the frame its stored bytes hold: SPEC 10)
+    # (a lossless chunk's zstd frame is the frame its stored bytes hold: SPEC 11)
     use = len(clips) >= DICTIONARY_MIN_CLIPS if dictionary is None else dictionary
     shaped = [_zstd_frames(enc, frames) for enc, frames in zip(clips, stored)]
     trained = train_dictionary([z for z, _ in shaped], max(levels), always=dictionary is True) if use and clips else None
@@ -222,17 +222,17 @@ def _zstd_frames(enc, frames):
 
 def _version_of(clips, texts) -> int:
     """The lowest format version that holds these clips and files: lossless clips and source
-    files came with version 2 (SPEC 10); a file without them stays readable by version 1."""
+    files came with version 2 (SPEC 11); a file without them stays readable by version 1."""
     return FORMAT_VERSION if texts or any(enc.lossless for enc in clips) else 1
 
 
 def text_limit(stored: int) -> int:
-    """The most bytes a text file's frame of ``stored`` bytes may hold (SPEC 10.1)."""
+    """The most bytes a text file's frame of ``stored`` bytes may hold (SPEC 11.1)."""
     return TEXT_EXPANSION * stored + (1 << 20)
 
 
 def _source_rows(clips, entries, texts, rows, parts, offset):
-    """The catalog's ``files`` (SPEC 10): each lossless clip's source, then each text file as one
+    """The catalog's ``files`` (SPEC 11): each lossless clip's source, then each text file as one
     more frame of /frames (a zstd frame of its bytes) after every clip's rows."""
     files, seen = [], set()
     for enc, entry in zip(clips, entries):
@@ -585,7 +585,7 @@ class Archive:
 
 
     def _source_files(self) -> dict:
-        """{stored path: its entry} of the catalog's ``files`` (SPEC 10), checked: each path a
+        """{stored path: its entry} of the catalog's ``files`` (SPEC 11), checked: each path a
         safe relative name, once; a clip that is in the catalog, or a row of no clip."""
         from .lossless import check_relative
 
@@ -620,7 +620,7 @@ class Archive:
         return int(sum(int(self._index[e["row"], 1]) for e in self._files.values() if "row" in e))
 
     def read_file(self, path: str) -> bytes:
-        """A stored source file's bytes, exactly (SPEC 10): a text file's frame, or a lossless
+        """A stored source file's bytes, exactly (SPEC 11): a text file's frame, or a lossless
         clip's source rendered from its chunks."""
         from .lossless import render_clip
 

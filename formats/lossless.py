@@ -38,7 +38,7 @@ __all__ = ["TextFile", "encode_source", "render_clip", "check_relative", "relati
 
 CHUNK_FRAMES = 256
 TEXT_LEVEL = 19  # the text part is small: the best level costs nothing
-LOSSLESS_VERSION = 2  # the format version that brought lossless clips and text files (SPEC 10)
+LOSSLESS_VERSION = 2  # the format version that brought lossless clips and text files (SPEC 11)
 
 
 @dataclass

@@ -351,7 +351,7 @@ def decode_file(path) -> dict:
             first = _frame(ds, rows, 0, dctx, 64 * MiB)
             n = struct.unpack_from("<I", first, 0)[0]
             head = _json(first[4 : 4 + n])
-            if isinstance(head, dict) and head.get("kind") == "lossless":  # SPEC 10
+            if isinstance(head, dict) and head.get("kind") == "lossless":  # SPEC 11
                 out[name] = _lossless(f, ds, rows, first, dctx, file_size)[0]
                 continue
             meta = _metadata(first)
@@ -414,14 +414,14 @@ def decode_file(path) -> dict:
     return out
 
 
-# -- SPEC 10: lossless clips and source files ------------------------------------------------------
+# -- SPEC 11: lossless clips and source files ------------------------------------------------------
 
 _BAD_CHARS = set('/\\:*?"<>|') | {chr(i) for i in range(32)}
 _RESERVED = {"con", "prn", "aux", "nul"} | {f"com{i}" for i in range(10)} | {f"lpt{i}" for i in range(10)}
 
 
 def _check_path(path):
-    """SPEC 10.1: a path a decoder may write."""
+    """SPEC 11.1: a path a decoder may write."""
     if not isinstance(path, str) or not path:
         raise SpecError("path")
     for part in path.split("/"):
@@ -431,7 +431,7 @@ def _check_path(path):
 
 
 def restore_files(path) -> dict:
-    """SPEC 10.1: {stored path: the file's bytes}, every path and SHA-256 checked; a folder is a
+    """SPEC 11.1: {stored path: the file's bytes}, every path and SHA-256 checked; a folder is a
     collection (SPEC 9: its shards checked by `decode_collection`), each path once over them."""
     import os
 
@@ -479,7 +479,7 @@ def restore_files(path) -> dict:
 
 
 def _uplanes(buf, pos, count, width=None):
-    """SPEC 10.3: u-planes of ``count`` values (Python ints)."""
+    """SPEC 11.3: u-planes of ``count`` values (Python ints)."""
     if width is None:
         width = buf[pos]
         pos += 1
@@ -504,7 +504,7 @@ def _digits(a):
 
 
 def _chunk7(blob, cols, L_want, dctx):
-    """SPEC 10.3: a lossless chunk's integers m, codes and fine values (each [c][t]), and its
+    """SPEC 11.3: a lossless chunk's integers m, codes and fine values (each [c][t]), and its
     number and gap exceptions ({index: bytes})."""
     if len(blob) < 4:
         raise SpecError("chunk header")
@@ -640,7 +640,7 @@ def _chunk7(blob, cols, L_want, dctx):
 
 
 def _number7(col, m, code, fine):
-    """SPEC 10.4: (the number's decimal value as (negative, A, q): V = ±A·10^-q, its text)."""
+    """SPEC 11.4: (the number's decimal value as (negative, A, q): V = ±A·10^-q, its text)."""
     style, d, P, S = col["style"], col["digits"], col["digits"], col["scale"]
     if style in (0, 1):
         neg = m < 0 or (m == 0 and code % 2 == 1)
@@ -680,7 +680,7 @@ def _plain(neg, A, q, lead):
 
 
 def _lossless(f, ds, rows, first, dctx, file_size):
-    """SPEC 10.2-10.6: a lossless clip's (motion (rotations, translations), source file bytes)."""
+    """SPEC 11.2-11.6: a lossless clip's (motion (rotations, translations), source file bytes)."""
     n = struct.unpack_from("<I", first, 0)[0]
     meta = _json(first[4 : 4 + n])
     if "skeleton_ref" in meta:
@@ -759,7 +759,7 @@ def _axis_quat(axis, theta):
 
 
 def _motion7(meta, sk, layout, values):
-    """SPEC 10.6: rotations (T, J, 4) and translations (T, J, 3) from channel values (T, W)."""
+    """SPEC 11.6: rotations (T, J, 4) and translations (T, J, 3) from channel values (T, W)."""
     T = values.shape[0]
     J = len(sk["names"])
     offsets = np.asarray(sk["offsets"], dtype=np.float64).reshape(J, 3)

@@ -50,7 +50,7 @@ def test_hostile_file_is_one_clean_error_in_bounded_time_and_memory(name, tmp_pa
                 for n in a.names:
                     a.info(n)
                     a.decode(n)
-                for f in a.files:  # a lossless file's stored source files (SPEC 10)
+                for f in a.files:  # a lossless file's stored source files (SPEC 11)
                     a.read_file(f)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
