@@ -28,7 +28,8 @@ from .skeleton import Skeleton
 from .streams import join
 from .units import Unit
 
-__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "basis_matrix", "has_control_characters", "MAX_FRAMES", "EXPANSION"]
+__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "resolve_skeleton", "basis_matrix", "has_control_characters",
+           "MAX_FRAMES", "EXPANSION"]
 
 # chunk frames: a list indexed by chunk number, or a function of the chunk number
 Chunks = Sequence[bytes] | Callable[[int], bytes]
@@ -56,6 +57,15 @@ def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
     the skeleton's frame (None when there is none); ``dctx``: a decompressor with the file's
     dictionary (SPEC 3.1). The fields' types and values are checked by `ClipDecoder`."""
     meta = unpack_meta(decompress(frame, f"{what} metadata", dctx, METADATA_MAX), what)
+    resolve_skeleton(meta, what, skeletons)
+    missing = [k for k in REQUIRED if k not in meta]
+    if missing:
+        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
+    return meta
+
+
+def resolve_skeleton(meta: dict, what: str, skeletons=None) -> None:
+    """SPEC 4.1: put the skeleton a ``skeleton_ref`` names into ``meta["skeleton"]``."""
     if "skeleton_ref" in meta and "skeleton" not in meta:
         ref = meta["skeleton_ref"]
         if not isinstance(ref, str):
@@ -66,10 +76,6 @@ def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
         if found is None:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
         meta["skeleton"] = found if isinstance(found, dict) else read_skeleton(found, f"{what}: skeleton {ref!r}")
-    missing = [k for k in REQUIRED if k not in meta]
-    if missing:
-        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
-    return meta
 
 
 def read_skeleton(frame: bytes, where: str) -> dict:

@@ -32,9 +32,9 @@ from .errors import CorruptDataError, FormatError
 
 __all__ = ["FORMAT_VERSION", "ZSTD_LEVEL", "ZSTD_LEVEL_HIGH", "zstd_level", "compress", "decompress",
            "dictionary_decompressor", "train_dictionary", "METADATA_MAX", "parse_json", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
-           "pack_chunk", "unpack_chunk", "planes", "zigzag", "unzigzag"]
+           "pack_chunk", "unpack_chunk", "planes", "read_planes", "zigzag", "unzigzag"]
 
-FORMAT_VERSION = 1  # append-only history in SPEC.md; a decoder reads the versions it knows
+FORMAT_VERSION = 3  # append-only history in SPEC.md; a decoder reads the versions it knows
 
 # -- zstd frames (SPEC 3) -------------------------------------------------------------------------
 
@@ -299,6 +299,12 @@ def _read_planes(buf: memoryview, pos: int, rows: int, cols: int, take: int | No
         pos += count
     signed = (u >> 1) ^ -(u & 1)  # zigzag inverse
     return signed.reshape(cols, take).T, pos  # a view: the block is column-major
+
+
+def read_planes(buf, pos: int, rows: int, cols: int) -> tuple[np.ndarray, int]:
+    """The block ``(rows, cols)`` of SPEC 5.1 planes at ``pos`` of ``buf``, and the position after
+    it; CorruptDataError when the bytes run out or a width is outside 1-4."""
+    return _read_planes(memoryview(buf), pos, rows, cols)
 
 
 def pack_chunk(length: int, keys: np.ndarray, refs: np.ndarray, key_stream: np.ndarray, resid: np.ndarray) -> bytes:

@@ -306,11 +306,14 @@ class Collection:
     def decoder(self, name: str):
         return self._arc(name).decoder(name)
 
-    def decode(self, name: str, start: int = 0, stop: int | None = None):
-        return self._arc(name).decode(name, start, stop)
+    def decode(self, name: str, start: int = 0, stop: int | None = None, tier: int | None = None):
+        return self._arc(name).decode(name, start, stop, tier)
 
-    def pose(self, name: str, time: float):
-        return self._arc(name).pose(name, time)
+    def pose(self, name: str, time: float, tier: int | None = None):
+        return self._arc(name).pose(name, time, tier)
+
+    def tiers(self, name: str):
+        return self._arc(name).tiers(name)
 
     def keyframes(self, name: str):
         return self._arc(name).keyframes(name)

@@ -1,6 +1,6 @@
 """The mocodec container (SPEC.md 2-3): HDF5 through h5py, every frame with a CRC-32.
 
-    /                       attrs: format = "mocodec", format_version = 1, writer
+    /                       attrs: format = "mocodec", format_version = 1 (3 with a tiered clip), writer
     /frames                 uint8 dataset: every clip's zstd frames back to back
         attrs: catalog      uint8: one zstd frame: JSON naming the clips, their rows of the
                             index and the encoder settings, then the index, uint64 (F, 4):
@@ -33,6 +33,7 @@ from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
                              parse_json, train_dictionary, unpack_meta, zstd_level)
+from ..codec.tiers import KIND as TIERED, TIERS_VERSION, TieredDecoder, meta_kind
 from .atomic import atomic_writer, check_output
 from .names import NAME_MAX_BYTES, clip_name, name_problem, shown
 
@@ -163,7 +164,7 @@ def _archive_image(clips: list[EncodedClip], dictionary: bool | None, names: lis
         ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
         # the root's attributes are written last, once its links exist: 128 bytes less
         # unused header space in a one-clip file
-        for key, value in (("format", _fixed(FORMAT_NAME)), ("format_version", np.int64(FORMAT_VERSION)),
+        for key, value in (("format", _fixed(FORMAT_NAME)), ("format_version", np.int64(_version_of(clips))),
                            ("writer", _fixed(WRITER))):
             f.attrs[key] = value
         f.flush()
@@ -172,6 +173,12 @@ def _archive_image(clips: list[EncodedClip], dictionary: bool | None, names: lis
              "skeleton_count": len(refs), "dictionary": 0 if dictionary_frame is None else len(dictionary_frame),
              "catalog": len(frame), "catalog_crc32": zlib.crc32(frame)}
     return costs, image
+
+
+def _version_of(clips) -> int:
+    """The lowest format version that holds these clips: tiered clips came with version 3
+    (SPEC 10); a file without them stays readable by version 1."""
+    return TIERS_VERSION if any(enc.meta.get("kind") == TIERED for enc in clips) else 1
 
 
 def read_encoded(archive: "Archive", name: str) -> EncodedClip:
@@ -576,14 +583,16 @@ class Archive:
             self._raw.popitem(last=False)
         return hit
 
-    def decoder(self, name: str) -> ClipDecoder:
-        """The clip's `ClipDecoder` (made once): decode its chunks with ``self._frame``'s bytes."""
+    def decoder(self, name: str) -> ClipDecoder | TieredDecoder:
+        """The clip's `ClipDecoder`, or `tiers.TieredDecoder` for a tiered clip (made once):
+        decode its chunks (tiers) with ``self._frame``'s bytes."""
         dec = self._decoders.get(name)
         if dec is None:
             what = f"{self.path}: clip {shown(repr(name))}"
             _, index, _ = self._dataset(name)
-            dec = ClipDecoder(self._frame(name, 0), self._shared_skeleton, self._dctx, what,
-                              stored_bytes=int(index[:, 1].sum()))
+            frame = self._frame(name, 0)
+            kind = TieredDecoder if meta_kind(decompress(frame, f"{what} metadata", self._dctx)) == TIERED else ClipDecoder
+            dec = kind(frame, self._shared_skeleton, self._dctx, what, stored_bytes=int(index[:, 1].sum()))
             if index.shape[0] != dec.chunk_count + 1:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.chunk_count}")
             self._decoders[name] = dec
@@ -630,8 +639,13 @@ class Archive:
         dec = self.decoder(name)
         meta = dict(dec.meta)
         meta.pop("skeleton")
-        for k in ("constant_rotations", "constant_translations", "rotation_steps", "translation_steps"):
-            meta.pop(k)
+        for k in ("constant_rotations", "constant_translations", "rotation_steps", "translation_steps", "rest_rotations",
+                  "rest_translations"):
+            meta.pop(k, None)
+        if isinstance(dec, TieredDecoder):  # the finest tier's figures, as a lattice clip states its own
+            finest = dec.tiers[-1]
+            meta.update(keyframe_count=finest.get("keys"), max_error_mm=finest.get("reached_mm"), residuals=False,
+                        worst_joint=finest.get("worst_point"), worst_frame=finest.get("worst_frame"))
         meta["bytes"] = int(index[:, 1].sum())
         meta["chunk_count"] = int(index.shape[0] - 1)
         meta["config"] = self._entries[name].get("config", self._config)
@@ -663,8 +677,34 @@ class Archive:
             self._cache.popitem(last=False)
         return out
 
-    def decode(self, name: str, start: int = 0, stop: int | None = None) -> Clip:
-        """The clip, or its frames ``start:stop``, as a `Clip` (reads only the chunks needed, in one read)."""
+    def tiers(self, name: str) -> list[float] | None:
+        """A tiered clip's tier bounds in millimetres, coarse first (SPEC 10); None for other clips."""
+        dec = self.decoder(name)
+        return [float(t["max_error_mm"]) for t in dec.tiers] if isinstance(dec, TieredDecoder) else None
+
+    def _tiered(self, name: str, tier, need: bool = False) -> TieredDecoder | None:
+        dec = self.decoder(name)
+        if isinstance(dec, TieredDecoder):
+            return dec
+        if tier is not None or need:
+            raise InvalidParameterError(f"{self.path}: clip {shown(repr(name))} has no tiers (it was not encoded with --tiers)")
+        return None
+
+    def keyset(self, name: str, tier: int | None = None):
+        """A tiered clip's keys of tiers ``0..tier`` (default: every tier) as a `keystream.KeySet`,
+        reading only those tiers' frames."""
+        return self._tiered(name, tier, True).keyset(lambda k: self._frame(name, k + 1), tier)
+
+    def tier_records(self, name: str, tier: int | None = None) -> list:
+        """A tiered clip's key records, one list per tier ``0..tier`` (default: every tier)."""
+        return self._tiered(name, tier, True).tier_records(lambda k: self._frame(name, k + 1), tier)
+
+    def decode(self, name: str, start: int = 0, stop: int | None = None, tier: int | None = None) -> Clip:
+        """The clip, or its frames ``start:stop``, as a `Clip` (reads only the chunks needed, in one read).
+        ``tier``: of a tiered clip, that tier (default: the finest), reading tiers 0..tier only."""
+        tiered = self._tiered(name, tier)
+        if tiered is not None:
+            return tiered.decode(lambda k: self._frame(name, k + 1), start, stop, name, tier)
         dec = self.decoder(name)
         chunks = dec.chunks_of(*dec.frame_range(start, stop))
         block = self._span(name, chunks[0], chunks[-1])
@@ -676,9 +716,13 @@ class Archive:
         block = self._span(name, 0, dec.chunk_count - 1)
         return dec.keyframes(lambda c: self._frame(name, c + 1, block))
 
-    def pose(self, name: str, time: float):
+    def pose(self, name: str, time: float, tier: int | None = None):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds, interpolated
         between the two nearest frames (normalised lerp of rotations). Decoded chunks are kept,
-        so poses near each other cost a few array operations."""
+        so poses near each other cost a few array operations. A tiered clip's pose is its keys'
+        glTF LINEAR interpolation at ``tier`` (default: the finest)."""
+        tiered = self._tiered(name, tier)
+        if tiered is not None:
+            return tiered.pose(time, lambda k: self._frame(name, k + 1), tier)
         dec = self._decoders.get(name) or self.decoder(name)
         return dec.interpolate(time, partial(self._rows, name))

@@ -317,8 +317,153 @@ def decode_collection(folder) -> dict:
     return out
 
 
-def decode_file(path) -> dict:
-    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}; a folder is a collection (SPEC 9)."""
+# -- SPEC 10: tiered clips ---------------------------------------------------------------------------
+
+def _wrap(x, bits):
+    return (x + (1 << (bits - 1))) % (1 << bits) - (1 << (bits - 1))
+
+
+def _f32_bits(v):
+    return struct.unpack("<i", struct.pack("<f", v))[0]
+
+
+def _reference(v, encoding):
+    """SPEC 10.2: the reference integer of a held float32 value."""
+    if encoding == 0:
+        return _f32_bits(v)
+    return max(-32767, min(32767, int(np.floor(v * 32767.0 + 0.5))))
+
+
+def _keys_block(data, J, T, held):
+    """SPEC 10.2: the records of a keys block, predicted from ``held`` ({(joint, channel): {frame: value tuple}})."""
+    (R,) = struct.unpack_from("<I", data, 0)
+    pos, records = 4, []
+    for _ in range(R):
+        joint, channel, encoding, predictor, K, first = struct.unpack_from("<HBBBII", data, pos)
+        pos += 13
+        if joint >= J or channel > 1 or encoding > 1 or predictor > 2 or (encoding == 1 and channel != 0) or K < 1:
+            raise SpecError("record header")
+        C = 4 if channel == 0 else 3
+        gaps, pos = _planes(data, pos, K - 1, 1)
+        d, pos = _planes(data, pos, K, C)
+        frames = [first]
+        for g in gaps[:, 0]:
+            if g < 1:
+                raise SpecError("frames")
+            frames.append(frames[-1] + int(g))
+        if frames[-1] > T - 1:
+            raise SpecError("frame past the end")
+        bits = 16 if encoding == 1 else 32
+        if d.min() < -(1 << (bits - 1)) or d.max() >= 1 << (bits - 1):
+            raise SpecError("residual")
+        have = held.get((joint, channel), {})
+        hf = sorted(have)
+        values = []
+        for c in range(C):
+            ref = {h: _reference(have[h][c], encoding) for h in hf}
+            s = []
+            if predictor == 2:
+                before = [h for h in hf if h < frames[0]]
+                if not before:
+                    raise SpecError("predictor 2 without keys")
+                s1 = ref[before[-1]]
+                s2 = ref[before[-2]] if len(before) > 1 else s1
+            for i in range(K):
+                if predictor == 0:
+                    pred = 0 if i == 0 else (s[0] if i == 1 else 2 * s[-1] - s[-2])
+                elif predictor == 2:
+                    prev1 = s[-1] if i >= 1 else s1
+                    prev2 = s[i - 2] if i >= 2 else (s1 if i == 1 else s2)
+                    pred = 2 * prev1 - prev2
+                else:
+                    if not hf:
+                        raise SpecError("predictor 1 without keys")
+                    f = frames[i]
+                    if f in ref:
+                        pred = ref[f]
+                    elif f < hf[0]:
+                        pred = ref[hf[0]]
+                    elif f > hf[-1]:
+                        pred = ref[hf[-1]]
+                    else:
+                        a = max(h for h in hf if h < f)
+                        b = min(h for h in hf if h > f)
+                        pred = ref[a] if b - a >= 1 << 21 else ref[a] + ((ref[b] - ref[a]) * (f - a)) // (b - a)
+                s.append(_wrap(pred + int(d[i, c]), bits))
+            values.append(s)
+        out = []
+        for i in range(K):
+            v = []
+            for c in range(C):
+                si = values[c][i]
+                if encoding == 1:
+                    if si == -32768:
+                        raise SpecError("short")
+                    v.append(float(np.float32(si * (1.0 / 32767.0))))
+                else:
+                    x = struct.unpack("<f", struct.pack("<i", si))[0]
+                    if not np.isfinite(x):
+                        raise SpecError("value")
+                    v.append(x)
+            if channel == 0 and abs(np.sqrt(sum(x * x for x in v)) - 1.0) > 1e-3:
+                raise SpecError("unit")
+            out.append((frames[i], tuple(v)))
+        records.append((joint, channel, out))
+    if pos != len(data):
+        raise SpecError("bytes after the records")
+    return records
+
+
+def _slerp(a, b, alpha):
+    """SPEC 10.3: glTF's slerp as three.js's slerpFlat computes it."""
+    a, b = np.array(a, dtype=np.float64), np.array(b, dtype=np.float64)
+    if (a == b).all():
+        return a
+    d = float(a @ b)
+    if d < 0:
+        b, d = -b, -d
+    s = 1.0 - alpha
+    if d < 0.9995:
+        theta = np.arccos(d)
+        return a * (np.sin(s * theta) / np.sin(theta)) + b * (np.sin(alpha * theta) / np.sin(theta))
+    q = a * s + b * alpha
+    return q / np.sqrt(q @ q)
+
+
+def decode_tiers(meta, frames, tier=None):
+    """SPEC 10: a tiered clip at ``tier`` (default: the last): rotations (T, J, 4), translations (T, J, 3)."""
+    if meta.get("interpolation", "LINEAR") != "LINEAR" or len(meta["tiers"]) != len(frames):
+        raise SpecError("tiered metadata")
+    sk = meta["skeleton"]
+    J, T, fps = len(sk["names"]), meta["frame_count"], float(meta["fps"])
+    tier = len(frames) - 1 if tier is None else tier
+    held = {}
+    for t in range(tier + 1):
+        for joint, channel, keys in _keys_block(frames[t], J, T, held):
+            held.setdefault((joint, channel), {}).update(dict(keys))
+    rot = np.array([meta["rest_rotations"]] * T, dtype=np.float64)
+    tr = np.array([meta["rest_translations"]] * T, dtype=np.float64)
+    for (joint, channel), keys in held.items():
+        fr = sorted(keys)
+        times = [float(np.float32(f / fps)) for f in fr]
+        for i in range(T):
+            tau = i / fps
+            if tau < times[0]:
+                v = np.array(keys[fr[0]])
+            elif tau >= times[-1]:
+                v = np.array(keys[fr[-1]])
+            else:
+                k = max(m for m in range(len(fr)) if times[m] <= tau)
+                alpha = (tau - times[k]) / (times[k + 1] - times[k])
+                a, b = keys[fr[k]], keys[fr[k + 1]]
+                v = _slerp(a, b, alpha) if channel == 0 else np.array(a) * (1 - alpha) + np.array(b) * alpha
+            (rot if channel == 0 else tr)[i, joint] = v
+    return rot / np.sqrt((rot * rot).sum(axis=-1, keepdims=True)), tr / float(meta["unit"]["metres"])
+
+
+def decode_file(path, tier=None) -> dict:
+    """{clip name: (rotations (T, J, 4), translations (T, J, 3))}; a folder is a collection (SPEC 9);
+    tiered clips at ``tier`` (default: their finest)."""
     import os
 
     if os.path.isdir(path):
@@ -329,7 +474,7 @@ def decode_file(path) -> dict:
         if _text(_small_attr(f, "format", 1024)) != "mocodec":
             raise SpecError("format")
         version = np.asarray(_small_attr(f, "format_version", 64))
-        if version.shape != () or version.dtype.kind not in "iu" or int(version) != 1:
+        if version.shape != () or version.dtype.kind not in "iu" or int(version) not in (1, 3):
             raise SpecError("version")
         ds = _own_dataset(f, f, "frames", file_size)
         if ds is None:
@@ -349,6 +494,13 @@ def decode_file(path) -> dict:
                 if zlib.crc32(raw) != int(_small_attr(sds, "crc32", 64)):
                     raise SpecError("skeleton crc")
                 meta["skeleton"] = _metadata(_inflate(raw, 64 * MiB))["skeleton"]
+            if meta.get("kind") == "keys":  # SPEC 10
+                sk = meta["skeleton"]
+                if meta["frame_count"] * len(sk["names"]) > 4096 * int(rows[:, 1].sum()):  # SPEC 7.1
+                    raise SpecError("frame_count past what the clip's bytes can hold")
+                frames = [_frame(ds, rows, k + 1, dctx, 64 * MiB) for k in range(len(rows) - 1)]
+                out[name] = decode_tiers(meta, frames, tier)
+                continue
             _check_meta(meta, int(rows[:, 1].sum()))
             sk = meta["skeleton"]
             J = len(sk["names"])

@@ -61,7 +61,8 @@ def test_valid_vector_meets_its_bound_against_its_source(path):
             if info["frame_count"] == 15:  # the shared-skeleton vector splits run30 in two halves
                 src = src.frames(15, 30) if "second" in name else src.frames(0, 15)
             clip = a.decode(name)
-            bound = info["config"]["settings"]["max_error_mm"]
+            settings = info["config"]["settings"]
+            bound = settings["max_error_mm"] if "max_error_mm" in settings else min(settings["tiers_mm"])  # tiered: the finest
             err = shell_errors(src.skeleton, src.rotations, src.translations, clip.rotations, clip.translations,
                                30.0 / src.unit.mm).max() * src.unit.mm
             assert err <= bound
@@ -124,3 +125,25 @@ def test_files_use_only_hdf5_1_10_structures(tmp_path):
     for path in [out, *(p for v in VALID for p in (sorted(v.glob("*.mch5")) if v.is_dir() else [v]))]:
         head = path.read_bytes()[:9]
         assert head[:8] == b"\x89HDF\r\n\x1a\n" and head[8] <= 3  # superblock version 3 is 1.10's
+
+
+def test_tiered_vector_decodes_each_tier():
+    """SPEC 10: every tier of the tiered vector, by the library and by the independent decoder,
+    is its expected frames and holds its own bound against the source."""
+    path = VECTORS / "valid" / "tiers_run30.mch5"
+    exp = expected(path)
+    with Archive(path) as a:
+        (name,) = a.names
+        bounds = a.tiers(name)
+        assert bounds == [10.0, 1.0, 0.1]
+        src = read_bvh(VECTORS / "valid" / "run30.bvh", units=a.info(name)["unit"]["name"])
+        for k, bound in enumerate(bounds):
+            clip = a.decode(name, tier=k)
+            np.testing.assert_allclose(clip.rotations, exp[f"{name}/tier{k}/rotations"], atol=1e-12)
+            np.testing.assert_allclose(clip.translations, exp[f"{name}/tier{k}/translations"], atol=1e-12)
+            rot, tr = spec_decoder.decode_file(path, tier=k)[name]
+            assert np.abs(np.abs(np.einsum("tjk,tjk->tj", rot, clip.rotations)) - 1).max() < 1e-12
+            np.testing.assert_allclose(tr, clip.translations, atol=1e-12)
+            err = shell_errors(src.skeleton, src.rotations, src.translations, clip.rotations, clip.translations,
+                               30.0 / src.unit.mm).max() * src.unit.mm
+            assert err <= bound * (1 + 1e-6)

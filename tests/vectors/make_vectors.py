@@ -3,7 +3,8 @@
 Run this only when the format changes, in the same commit as SPEC.md and FORMAT_VERSION: the
 tests decode the committed files on every run, so last month's files keep decoding.
 ``python tests/vectors/make_vectors.py collections`` writes only the collection vectors (SPEC 9)
-and their manifest entries, leaving every other file as committed.
+and their manifest entries, leaving every other file as committed; ``... tiers`` likewise the
+tiered-clip vectors (SPEC 10) and ``future_version.mch5``.
 Sources are CMU clips (free to redistribute): the bundled example and CMU 131_01 (cgspeed BVH).
 
     python tests/vectors/make_vectors.py --invalid   # only the invalid vectors, from the committed valid ones
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
 import sys
 import zlib
 from dataclasses import replace
@@ -134,8 +136,9 @@ def main(argv=None):
     import argparse
 
     ap = argparse.ArgumentParser(description="write the committed test vectors")
-    ap.add_argument("only", nargs="?", choices=["collections"],
-                    help="collections: only the collection vectors (SPEC 9) and their manifest entries")
+    ap.add_argument("only", nargs="?", choices=["collections", "tiers"],
+                    help="collections: only the collection vectors (SPEC 9) and their manifest entries; tiers: only "
+                         "the tiered-clip vectors (SPEC 10) and future_version.mch5")
     ap.add_argument("--invalid", action="store_true",
                     help="only the invalid vectors of single files, from the committed valid ones (the collection "
                          "vectors and their manifest entries are left as committed)")
@@ -150,6 +153,11 @@ def main(argv=None):
     if args.only == "collections":
         manifest = json.loads((INVALID / "manifest.json").read_text())
         collections(run, walk, manifest)
+        (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        return
+    if args.only == "tiers":
+        manifest = json.loads((INVALID / "manifest.json").read_text())
+        tiers_only(run, manifest)
         (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         return
     base, shared, with_dict = make_valid(run, walk)
@@ -170,6 +178,7 @@ def make_valid(run, walk):
     with_dict = valid("archive_dictionary", [(run, small), (walk, small)], dictionary=True)
     with h5py.File(with_dict, "r") as f:
         assert "dictionary" in f, "the dictionary vector has no dictionary"
+    tiered_valid(run)
     return base, shared, with_dict
 
 
@@ -198,7 +207,7 @@ def make_invalid(base, shared, with_dict, clips=None, kept=None):
     bad("truncated.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(data[: len(data) // 2]))
     bad("not_hdf5.mch5", "FormatError", "not a mocodec file", lambda p: p.write_bytes(b"HIERARCHY\nROOT x\n"))
     bad("bad_format_name.mch5", "FormatError", "format attribute", copy_then(lambda f: f.attrs.modify("format", np.bytes_(b"mocodex"))))
-    bad("future_version.mch5", "UnsupportedVersionError", "format version 2", copy_then(lambda f: f.attrs.modify("format_version", np.int64(2))))
+    future_version(bad, copy_then)
     bad("missing_catalog.mch5", "FormatError", "has no catalog attribute", copy_then(lambda f: f["frames"].attrs.__delitem__("catalog")))
     bad("missing_frames.mch5", "FormatError", "missing the /frames dataset", copy_then(lambda f: f.__delitem__("frames")))
 
@@ -276,11 +285,138 @@ def make_invalid(base, shared, with_dict, clips=None, kept=None):
     bad("missing_skeleton.mch5", "FormatError", "is not in /skeletons", copy_then(lambda f: f.__delitem__("skeletons"), shared))
     for name, (error, match, make) in hostile.cases(base, shared, with_dict).items():
         bad(name, error, match, make)
+    tiered_invalid(bad)
     if clips is not None:
         collections(*clips, manifest)
     else:
         manifest.update(kept)
     (INVALID / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def future_version(bad, copy_then):
+    """A version no decoder knows (the policy: beyond every number taken, SPEC.md's change log)."""
+    bad("future_version.mch5", "UnsupportedVersionError", "format version 99",
+        copy_then(lambda f: f.attrs.modify("format_version", np.int64(99)), VALID / "run30_default.mch5"))
+
+
+def _replace_row(f, row: int, frame: bytes) -> None:
+    """Put ``frame`` in place of row ``row`` of /frames (index, CRC and later offsets updated)."""
+    data = zstandard.ZstdDecompressor().decompress(f["frames"].attrs["catalog"].tobytes())
+    n = int.from_bytes(data[:4], "little")
+    catalog, index = json.loads(data[4 : 4 + n]), np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4).copy()
+    raw = f["frames"][()].tobytes()
+    off, length = int(index[row, 0]), int(index[row, 1])
+    raw = raw[:off] + frame + raw[off + length :]
+    index[row + 1 :, 0] = (index[row + 1 :, 0].astype(np.int64) + len(frame) - length).astype(np.uint64)
+    index[row, 1:3] = len(frame), zlib.crc32(frame)
+    del f["frames"]
+    ds = f.create_dataset("frames", data=np.frombuffer(raw, dtype=np.uint8))
+    text = json.dumps(catalog).encode()
+    cat = zstandard.ZstdCompressor().compress(len(text).to_bytes(4, "little") + text + index.astype("<u8").tobytes())
+    ds.attrs["catalog"] = np.frombuffer(cat, dtype=np.uint8)
+    ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(cat))
+
+
+def _row(f, row: int) -> bytes:
+    data = zstandard.ZstdDecompressor().decompress(f["frames"].attrs["catalog"].tobytes())
+    n = int.from_bytes(data[:4], "little")
+    index = np.frombuffer(data, dtype="<u8", offset=4 + n).reshape(-1, 4)
+    off, length = int(index[row, 0]), int(index[row, 1])
+    return zstandard.ZstdDecompressor().decompress(f["frames"][off : off + length].tobytes())
+
+
+def tiered_valid(run):
+    """SPEC 10: a tiered clip (10, 1 and 0.1 mm), and its frames at every tier."""
+    from mocodec.codec.tiers import encode_tiers
+
+    out = VALID / "tiers_run30.mch5"
+    write_archive(out, [encode_tiers(run, (10.0, 1.0, 0.1))])
+    expected = {}
+    with Archive(out) as a:
+        name = a.names[0]
+        for k in range(3):
+            d = a.decode(name, tier=k)
+            expected[f"{name}/tier{k}/rotations"] = d.rotations
+            expected[f"{name}/tier{k}/translations"] = d.translations
+        expected[f"{name}/rotations"], expected[f"{name}/translations"] = d.rotations, d.translations
+    np.savez_compressed(VALID / "tiers_run30.expected.npz", **expected)
+
+
+def tiered_invalid(bad):
+    """SPEC 10: tiered files that must be refused, from the committed valid one."""
+    out = VALID / "tiers_run30.mch5"
+
+    def edit(fn):
+        def make(path):
+            shutil.copy(out, path)
+            with h5py.File(path, "r+") as f:
+                fn(f)
+        return make
+
+    def record_field(tier: int, offset: int, value: bytes):
+        """Overwrite bytes of tier ``tier``'s first record (offset from the record's start)."""
+        def fn(f):
+            block = bytearray(_row(f, 1 + tier))
+            block[4 + offset : 4 + offset + len(value)] = value
+            _replace_row(f, 1 + tier, zstandard.ZstdCompressor().compress(bytes(block)))
+        return fn
+
+    bad("tier_bad_joint.mch5", "FormatError", "does not exist", edit(record_field(0, 0, (999).to_bytes(2, "little"))))
+    bad("tier_predictor_without_keys.mch5", "FormatError", "holds no keys", edit(record_field(0, 4, b"\x01")))
+    bad("tier_bad_encoding.mch5", "FormatError", "unknown channel", edit(record_field(0, 3, b"\x07")))
+
+    def nan_value(f):
+        block = bytearray(_row(f, 1))
+        # a record of float32 translations (the root's): its first key's x becomes a NaN
+        pos, (count,) = 4, struct.unpack_from("<I", block, 0)
+        for _ in range(count):
+            joint, channel, encoding, predictor, K, first = struct.unpack_from("<HBBBII", block, pos)
+            start = pos
+            pos += 13
+            w = block[pos]
+            pos += 1 + w * (K - 1)
+            C = 4 if channel == 0 else 3
+            if encoding == 0 and predictor == 0:
+                w2 = block[pos]
+                if w2 == 4:  # residual of key 0, component 0 is its raw bits: make them a NaN's
+                    nan = 0x7FC00001
+                    u = (nan << 1) ^ (nan >> 31)
+                    for p in range(4):
+                        block[pos + 1 + p * K * C] = (u >> (8 * p)) & 0xFF
+                    _replace_row(f, 1, zstandard.ZstdCompressor().compress(bytes(block)))
+                    return
+            pos += 1 + block[pos] * K * C
+        raise AssertionError("no float32 record with 4-byte residuals in tier 0")
+
+    bad("tier_nan_value.mch5", "FormatError", "NaN or infinite", edit(nan_value))
+
+    def extra_tier(f):
+        meta = _row(f, 0)
+        n = int.from_bytes(meta[:4], "little")
+        m = json.loads(meta[4 : 4 + n])
+        m["tiers"].append({"max_error_mm": 0.01})
+        text = json.dumps(m).encode()
+        _replace_row(f, 0, zstandard.ZstdCompressor().compress(len(text).to_bytes(4, "little") + text + meta[4 + n :]))
+
+    bad("tier_frame_missing.mch5", "FormatError", "chunks, its metadata", edit(extra_tier))
+
+
+def tiers_only(run, manifest):
+    """The tiered vectors and future_version.mch5 alone (the others stay byte for byte)."""
+    def bad(name, error, match, make):
+        make(INVALID / name)
+        manifest[name] = {"error": error, "match": match}
+
+    def copy_then(fn, source):
+        def make(path):
+            shutil.copy(source, path)
+            with h5py.File(path, "r+") as f:
+                fn(f)
+        return make
+
+    future_version(bad, copy_then)
+    tiered_valid(run)
+    tiered_invalid(bad)
 
 
 if __name__ == "__main__":
