@@ -35,7 +35,7 @@ from .metrics import ACL_SHELL_MM
 from .skeleton import Skeleton
 from .units import Unit
 
-__all__ = ["KIND", "Tier", "KeyTiers", "build_tiers", "encode_tiers", "TieredDecoder", "meta_kind", "DEFAULT_TIERS_MM",
+__all__ = ["KIND", "Tier", "KeyTiers", "TierSettings", "build_tiers", "encode_tiers", "TieredDecoder", "meta_kind", "DEFAULT_TIERS_MM",
            "parse_tiers", "TIERS_VERSION"]
 
 KIND = "keys"  # the metadata's "kind" of a tiered clip (stored: never renamed)
@@ -79,6 +79,26 @@ class KeyTiers:
         for t in self.tiers[: len(self.tiers) if tier == -1 else tier + 1]:
             ks.apply(t.records)
         return ks
+
+
+@dataclass(frozen=True)
+class TierSettings:
+    """How `encode --tiers` encodes a clip: its tier bounds (mm, coarse first) and shell distance.
+    ``to_dict`` is the catalog's ``config.settings`` of a tiered clip."""
+
+    tiers_mm: tuple = DEFAULT_TIERS_MM
+    shell_mm: float = ACL_SHELL_MM
+
+    def __post_init__(self):
+        object.__setattr__(self, "tiers_mm", parse_tiers(self.tiers_mm))
+
+    @property
+    def max_error_mm(self) -> float:
+        """The finest tier's bound: what the whole clip reaches."""
+        return self.tiers_mm[-1]
+
+    def to_dict(self) -> dict:
+        return {"tiers_mm": list(self.tiers_mm), "interpolation": LINEAR, "shell_mm": self.shell_mm}
 
 
 def parse_tiers(bounds) -> tuple:
@@ -279,7 +299,7 @@ def encode_tiers(clip: Clip, bounds_mm=DEFAULT_TIERS_MM, shell_mm: float = ACL_S
     for t in tiers.tiers:  # a refining tier's values are predicted from the keys of the tiers before
         frames.append(compress(pack_records(t.records, held)))
         held.apply(t.records)
-    settings = {"tiers_mm": [t.max_error_mm for t in tiers.tiers], "interpolation": LINEAR, "shell_mm": shell_mm}
+    settings = TierSettings(tuple(t.max_error_mm for t in tiers.tiers), shell_mm).to_dict()
     config = {"settings": settings, "writer": WRITER, "format_version": TIERS_VERSION}
     enc = EncodedClip(clip.name, frames, [0] * len(frames), config, meta, clip.frame_count * clip.joint_count * 28)
     dec = TieredDecoder(frames[0], what="(tier check)")

@@ -192,3 +192,49 @@ def test_truncated_records_are_refused(cut, match):
         unpack_records(block + b"\0", 3, 200)
     with pytest.raises(FormatError, match="past the last frame"):
         unpack_records(block, 3, 7)
+
+
+# -- the commands: encode --tiers, decode --tier, export --tier -------------------------------------
+
+@needs_data
+def test_encode_tiers_then_decode_and_export_a_tier(walk, tmp_path, capsys):
+    import json
+
+    from mocodec.formats.bvh import read_bvh
+    from mocodec.formats.gltf import read_gltf
+    from mocodec.tools.cli import main
+
+    src = tmp_path / "walk.bvh"
+    from mocodec.formats.bvh import write_bvh
+    write_bvh(walk.frames(0, 60), src)
+    source = read_bvh(src, units=walk.unit.name)
+    out = tmp_path / "t.mch5"
+    assert main(["encode", "--tiers", "10mm,1cm,1mm", str(src), str(out)]) == 1  # 10mm and 1cm are one bound
+    assert "must differ" in capsys.readouterr().err
+    assert main(["encode", "--tiers", "0.1mm,10mm,1mm", "--jobs", "1", "--units", walk.unit.name, str(src), str(out), "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)["clips"][0]
+    assert [t["max_error_mm"] for t in row["tiers"]] == [10.0, 1.0, 0.1] and row["max_error_mm"] <= 0.1
+    assert main(["info", str(out)]) == 0
+    assert "engine keyframes in 3 tiers (0: 10 mm" in capsys.readouterr().out
+    for k, bound in enumerate((10.0, 1.0, 0.1)):
+        bvh = tmp_path / f"tier{k}.bvh"
+        assert main(["decode", str(out), str(bvh), "--tier", str(k)]) == 0
+        back = read_bvh(bvh, units=walk.unit.name)
+        # BVH text rounds angles to 1e-6 degrees: a few nanometres on top of the tier's bound
+        rot, tr = back.rotations, back.translations * back.unit.metres
+        assert engine_error(source, rot, tr).max() <= bound + 1e-3
+    capsys.readouterr()
+    glb = tmp_path / "tier1.glb"
+    assert main(["export", str(out), str(glb), "--tier", "1", "--json"]) == 0
+    exported = json.loads(capsys.readouterr().out)
+    with Archive(out) as a:
+        keys = a.keyset(a.names[0], 1)
+    assert exported["keys"] == keys.key_count and exported["reached_mm"] <= 1.0
+    doc, _ = read_gltf(glb)
+    assert doc["animations"][0]["samplers"][0]["interpolation"] == "LINEAR"
+    assert main(["decode", str(out), str(tmp_path / "x.bvh"), "--tier", "3"]) == 1
+    assert "no tier 3" in capsys.readouterr().err
+    assert main(["export", str(src), str(tmp_path / "x.glb"), "--tier", "0"]) == 1
+    assert "--tier applies to .mch5 files" in capsys.readouterr().err
+    assert main(["encode", "--tiers", "1mm", "--no-residuals", str(src), str(tmp_path / "y.mch5")]) == 1
+    assert "--no-residuals applies to the lattice encoding" in capsys.readouterr().err

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ..codec.encoder import WRITER, EncodedClip, EncoderSettings, encode
 from ..codec.errors import InvalidParameterError, MocodecError
+from ..codec.tiers import KIND as TIERED, TierSettings, encode_tiers
 from ..formats.collection import Shard
 from ..formats.container import SUFFIX, Archive, read_encoded, write_archive
 from ..formats.load import find_mocap_files, load_clip
@@ -102,6 +103,13 @@ def made_here(config, meta, path: Path, settings: EncoderSettings) -> str | None
         return f"made from another file ({str(meta.get('source'))[:100]}), not {path.name} of {path.stat().st_size:,} bytes"
     kinds = {"keyframe_count": int, "frame_count": int, "residuals": bool, "max_error_mm": (int, float),
              "worst_joint": str, "worst_frame": int}
+    if meta.get("kind") == TIERED:  # a tiered clip states its measurements per tier
+        tiers = meta.get("tiers")
+        kinds = {"keys": int, "reached_mm": (int, float), "worst_point": str, "worst_frame": int}
+        if not (isinstance(tiers, list) and tiers and isinstance(meta.get("frame_count"), int) and all(
+                isinstance(t, dict) and all(isinstance(t.get(k), c) for k, c in kinds.items()) for t in tiers)):
+            return "made without the encoder's measurements (tiers: keys, reached_mm, ...)"
+        return None
     if not all(isinstance(meta.get(k), t) for k, t in kinds.items()):
         return "made without the encoder's measurements (keyframe_count, max_error_mm, ...)"
     return None
@@ -115,7 +123,10 @@ def encode_input(task):
     try:
         t = time.perf_counter()
         clip = load_clip(path, **read_opts)
-        enc = encode(clip, settings, source=_source(path))
+        if isinstance(settings, TierSettings):  # encode --tiers (SPEC 10)
+            enc = encode_tiers(clip, settings.tiers_mm, settings.shell_mm, source=_source(path))
+        else:
+            enc = encode(clip, settings, source=_source(path))
         return "ok", enc, time.perf_counter() - t
     except MocodecError as e:
         return "error", str(e) if str(path) in str(e) else f"{path}: {e}"
@@ -129,6 +140,17 @@ def clip_row(name: str, path: Path, enc: EncodedClip | None, seconds: float | No
     config = enc.config if enc is not None else info["config"]
     frames = meta["frame_count"]
     joints = len(enc.meta["skeleton"]["names"]) if enc is not None else info["joint_count"]
+    if meta.get("kind") == TIERED:  # its finest tier's figures; the plan names the tiers
+        tiers = meta["tiers"]
+        finest = tiers[-1]
+        bounds = "/".join(f"{t['max_error_mm']:g}" for t in tiers)
+        return {"clip": name, "input": str(path), "frames": frames, "joints": joints,
+                "plan": f"{len(tiers)} tiers ({bounds} mm), {finest['keys']} keys",
+                "keyframes": finest["keys"], "residuals": False, "max_error_mm": finest["reached_mm"],
+                "worst_joint": finest["worst_point"], "worst_frame": finest["worst_frame"],
+                "tiers": [dict(t) for t in tiers], "encoded_bytes": enc.size if enc is not None else None,
+                "raw_bytes": frames * joints * 28, "source_bytes": meta.get("source", {}).get("bytes"),
+                "encode_seconds": seconds}
     return {"clip": name, "input": str(path), "frames": frames, "joints": joints,
             "plan": describe_plan(meta, config["settings"]["method"]), "keyframes": meta["keyframe_count"],
             "residuals": bool(meta["residuals"]), "max_error_mm": meta["max_error_mm"], "worst_joint": meta["worst_joint"],

@@ -15,6 +15,7 @@ import numpy as np
 from ..codec.encoder import DEFAULT_METHOD, EncoderSettings
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
+from ..codec.tiers import TierSettings
 from ..formats.atomic import check_output, is_source, refuse_overwrite_input, release_output
 from ..formats.bvh import write_bvh
 from ..formats.collection import INDEX_NAME, SHARD_CLIPS, is_collection
@@ -54,7 +55,24 @@ def is_container(path) -> bool:
         return False
 
 
-def settings_from_args(args) -> EncoderSettings:
+def parse_tier_bounds(text: str) -> tuple:
+    """``"10mm,1mm,0.1mm"`` -> (10.0, 1.0, 0.1): tier bounds in millimetres, coarse first."""
+    parts = [t for t in str(text).split(",") if t.strip()]
+    if not parts:
+        raise InvalidParameterError(f"--tiers needs bounds separated by commas, e.g. 10mm,1mm,0.1mm; got {text!r}")
+    return tuple(parse_length_mm(t) for t in parts)
+
+
+def settings_from_args(args) -> EncoderSettings | TierSettings:
+    if getattr(args, "tiers", None):
+        lattice = [flag for flag, on in (("--keyframes", args.keyframes is not None),
+                                         ("--keyframe-ratio", args.keyframe_ratio is not None),
+                                         ("--no-residuals", args.no_residuals), ("--effort high", args.effort == "high"))
+                   if on]
+        if lattice:
+            raise InvalidParameterError(f"--tiers writes engine keyframes chosen per tier; {', '.join(lattice)} "
+                                        "applies to the lattice encoding without --tiers")
+        return TierSettings(parse_tier_bounds(args.tiers))
     return EncoderSettings(
         max_error_mm=parse_length_mm(args.max_error),
         keyframes=args.keyframes,
@@ -330,10 +348,11 @@ def cmd_decode(args) -> int:
             _check_outputs(arc, outputs, args.force)
             for name, path in outputs.items():
                 t = time.perf_counter()
-                clip = arc.decode(name, *ranges[name])
+                clip = arc.decode(name, *ranges[name], args.tier)
                 seconds = time.perf_counter() - t
                 write_bvh(clip, path)
-                rows.append({"clip": name, "output": str(path), "frames": clip.frame_count, "decode_seconds": seconds})
+                rows.append({"clip": name, "output": str(path), "frames": clip.frame_count, "tier": args.tier,
+                             "decode_seconds": seconds})
         except BaseException:
             for path in outputs.values():
                 release_output(path)  # its lock file
@@ -392,6 +411,12 @@ def format_container_info(info: dict) -> str:
     lines = [f"{info['path']}: {n} clip{'s' if n != 1 else ''}, {info['file_bytes']:,} bytes "
              f"({parts}, {rest:,} HDF5 structure and attributes)"]
     for c in info["clips"]:
+        if c.get("kind") == "keys":  # a tiered clip (SPEC 10): each tier's bound, what it reached, its keys
+            tiers = "; ".join(f"{k}: {t['max_error_mm']:g} mm, {t.get('keys', '?')} keys, worst {t.get('reached_mm', float('nan')):.4f} mm"
+                              for k, t in enumerate(c["tiers"]))
+            lines.append(f"  {shown(c['stored_name'])}: {c['frame_count']} frames, {c['joint_count']} joints, {c['bytes']:,} bytes, "
+                         f"ratio {c['ratio']:.1f}:1, engine keyframes in {c['chunk_count']} tiers ({tiers})")
+            continue
         s = (c.get("config") or {}).get("settings")
         s = s if isinstance(s, dict) else {}
         # the measured fields are optional (SPEC 4): a file without them is described without them
@@ -435,6 +460,12 @@ def add_parsers(sub) -> None:
                         "and COLLECTION must be on a file system every worker shares; default: this machine)")
     p.add_argument("--max-error", default="0.1mm", metavar="VALUE[mm|cm|m]",
                    help="the error bound (default: 0.1mm, ACL's 0.01 cm target; a bare number is mm)")
+    p.add_argument("--tiers", default=None, metavar="B1,B2,...",
+                   help="store each clip as progressive tiers of engine keyframes (format version 3, SPEC.md section "
+                        "10), e.g. 10mm,1mm,0.1mm: tier k is tiers 0..k, holds its own bound in an engine that "
+                        "interpolates the keys as glTF LINEAR does, and is read (decode --tier, export --tier, "
+                        "mocodec serve) without the finer tiers' bytes; --max-error is then unused (default: off, "
+                        "one bound, the smaller lattice encoding)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--keyframes", type=int, default=None, metavar="N",
                    help="number of keyframes (default: the encoder picks the count that makes the file smallest)")
@@ -470,6 +501,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--frames", default=None, metavar="A:B",
                    help="frames A to B-1, counted from 0; a negative number counts from the end (-10: is the last ten); "
                         "a range outside the clip is an error (default: all)")
+    p.add_argument("--tier", type=int, default=None, metavar="K",
+                   help="of a clip encoded with --tiers: tier K (0 the coarsest), reading only tiers 0..K "
+                        "(default: its finest tier)")
     p.add_argument("--force", action="store_true",
                    help="replace output files that already exist (default: refuse, and write nothing); a file a clip "
                         "was encoded from (the metadata names its name, size and hash) is never replaced")

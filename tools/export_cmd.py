@@ -9,7 +9,7 @@ from pathlib import Path
 from ..codec.errors import InvalidParameterError
 from ..formats.atomic import refuse_overwrite_input
 from ..formats.container import Archive
-from ..formats.gltf import INTERPOLATION_CHOICES, SUFFIXES, export_clip
+from ..formats.gltf import INTERPOLATION_CHOICES, SUFFIXES, Exported, export_clip, write_gltf
 from .codec_cmd import pick_clip, is_container, parse_length_mm
 from .inputs import add_input_options, read_input
 
@@ -33,14 +33,18 @@ def cmd_export(args) -> int:
     inputs = [src] + ([args.asf] if getattr(args, "asf", None) else [])
     refuse_overwrite_input(out, inputs)
     bound = parse_length_mm(args.max_error)
-    clip = read_clip(args, src, args.clip)
     t = time.perf_counter()
-    result = export_clip(clip, out, bound, args.interpolation, meshopt=args.meshopt)
+    if args.tier is not None:
+        clip, result, bound = _export_tier(args, src, out)
+    else:
+        clip = read_clip(args, src, args.clip)
+        t = time.perf_counter()
+        result = export_clip(clip, out, bound, args.interpolation, meshopt=args.meshopt)
     seconds = time.perf_counter() - t
     row = {"clip": clip.name, "input": str(src), **result.to_dict(), "export_seconds": seconds,
            "raw_animation_bytes": raw_animation_bytes(clip)}
-    if args.json:
-        print(json.dumps(row, indent=2))
+    if args.json:  # a figure not measured (a stored tier's float32 error) is null, not NaN
+        print(json.dumps({k: None if isinstance(v, float) and v != v else v for k, v in row.items()}, indent=2))
         return 0
     k = result.keys
     other = {i: b for i, b in result.tried.items() if i != k.interpolation}
@@ -49,9 +53,33 @@ def cmd_export(args) -> int:
           f"per-frame float32 keys would take {row['raw_animation_bytes']:,}{also})")
     print(f"  {k.interpolation}: {k.key_count:,} keys on {len(k.tracks)} tracks "
           f"({row['short_tracks']} rotation tracks as normalized shorts), {k.frame_count} frames at {k.fps:g} Hz")
-    print(f"  engine error at most {k.reached_mm:.4f} mm ({k.worst_point}, frame {k.worst_frame}; "
-          f"{k.reached_float32_mm:.4f} mm computed in float32) within {bound:g} mm, in {seconds:.2f} s")
+    also32 = "" if k.reached_float32_mm != k.reached_float32_mm else f"; {k.reached_float32_mm:.4f} mm computed in float32"
+    stored = f", tier {args.tier}'s keys as stored" if args.tier is not None else ""
+    print(f"  engine error at most {k.reached_mm:.4f} mm ({k.worst_point}, frame {k.worst_frame}{also32}) within "
+          f"{bound:g} mm{stored}, in {seconds:.2f} s")
     return 0
+
+
+def _export_tier(args, src, out):
+    """A stored tier's keys as they are (SPEC 10; read from tiers 0..K only): no new keys are
+    chosen, so the file holds the tier's bound as the encoder checked it."""
+    if not is_container(src):
+        raise InvalidParameterError(f"{src}: --tier applies to .mch5 files whose clips were encoded with --tiers")
+    if args.interpolation not in ("auto", "linear"):
+        raise InvalidParameterError("--tier exports the stored LINEAR keys; --interpolation cubicspline does not apply")
+    with Archive(src) as arc:
+        name = pick_clip(arc, args.clip)
+        bounds = arc.tiers(name)
+        keys = arc.keyset(name, args.tier)
+        clip = arc.decode(name, tier=args.tier)  # the skeleton, unit and frame count, from tiers 0..K too
+        dec = arc.decoder(name)
+        tier = dec.tiers[args.tier]
+        frame_count = dec.frame_count
+    engine = keys.engine_keys(frame_count, max_error_mm=bounds[args.tier],
+                              reached_mm=float(tier.get("reached_mm", float("nan"))),
+                              worst_point=str(tier.get("worst_point", "")), worst_frame=int(tier.get("worst_frame", -1)))
+    file_bytes, anim = write_gltf(out, engine, name, clip.skeleton.offsets * clip.unit.metres, args.meshopt)
+    return clip, Exported(Path(out), engine, file_bytes, anim, {engine.interpolation: file_bytes}, args.meshopt), bounds[args.tier]
 
 
 def raw_animation_bytes(clip) -> int:
@@ -84,6 +112,10 @@ def add_parser(sub) -> None:
                         "the checked keys): about a third smaller; three.js, Babylon.js and gltfpack read it, not every "
                         "engine does (default: off, core glTF 2.0 that every engine reads; needs pip install "
                         "'mocodec[meshopt]')")
+    p.add_argument("--tier", type=int, default=None, metavar="K",
+                   help="of a .mch5 clip encoded with --tiers: write tier K's stored keys as they are (0 the "
+                        "coarsest; reads only tiers 0..K), holding that tier's bound; --max-error is then unused "
+                        "(default: choose keys for --max-error from the decoded clip)")
     p.add_argument("--json", action="store_true", help="print JSON")
     add_input_options(p)
     p.set_defaults(run=cmd_export)
