@@ -30,7 +30,7 @@ from ._text import (MAX_ABS, Chunk, check_frame_time, chunks, decode, first_bad_
                     line_count, parse_number, read_bytes)
 from .atomic import atomic_writer
 
-__all__ = ["read_bvh", "write_bvh"]
+__all__ = ["read_bvh", "read_bvh_bytes", "channels_to_motion", "write_bvh"]
 
 _KNOWN_CHANNELS = set(ROTATION_CHANNELS + POSITION_CHANNELS)
 # the first line whose first token is MOTION (any case): where the hierarchy ends (a pattern
@@ -219,7 +219,13 @@ def read_bvh(path, units: str | Unit | None = None) -> Clip:
     before anything is allocated for it.
     """
     p, data = read_bytes(path)
-    spath = str(p)
+    return read_bvh_bytes(data, str(p), units, p.stem)
+
+
+def read_bvh_bytes(data: bytes, path: str = "<bytes>", units: str | Unit | None = None, name: str = "") -> Clip:
+    """`read_bvh` of a file's bytes (``path`` names it in error messages, ``name`` the clip):
+    a live source's hierarchy and first frame (`formats.live`)."""
+    spath = path
     m = _MOTION.search(data)  # (MOTION on the first line is "expected HIERARCHY" either way)
     header_end, motion_end = (m.start() + 1, m.end()) if m else (len(data), None)
     del m  # a match holds the file's bytes
@@ -283,7 +289,7 @@ def read_bvh(path, units: str | Unit | None = None) -> Clip:
             translations=translations,
             frame_time=frame_time,
             unit=unit,
-            name=p.stem,
+            name=name,
             euler_hint=hint,
             unit_guessed=guessed,
         )
@@ -508,3 +514,10 @@ def write_bvh(clip: Clip, path, frame_time: str | None = None) -> Path:
         f.write("\n".join(row % tuple(r) for r in values.tolist()))
         f.write("\n")
     return Path(path)
+
+
+def channels_to_motion(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations ``(T, J, 4)`` and translations ``(T, J, 3)`` of BVH channel values
+    ``(T, C)`` (one row per frame, the skeleton's channel order), as `read_bvh` reads them."""
+    rotations, translations, _ = _channels_to_motion(skeleton, values)
+    return rotations, translations
