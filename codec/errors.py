@@ -11,6 +11,7 @@ where (file, line, clip, joint, frame) and, where there is one, what to do.
     ├── InputNotFoundError      also a FileNotFoundError: a missing file, or a folder given as one
     ├── OutputError             also an OSError: an output that cannot be written (a full disk, a
     │                           read-only folder, another process writing it); it is left as it was
+    ├── StreamError             a stream that failed: the server said so, closed, or sent bad bytes
     └── FormatError             a container that is not a mocodec file, or not one we can read
         ├── UnsupportedVersionError   written by a newer mocodec (or a future format version)
         └── CorruptDataError          a checksum or length that does not match: never decoded
@@ -28,6 +29,7 @@ __all__ = [
     "FormatError",
     "UnsupportedVersionError",
     "CorruptDataError",
+    "StreamError",
 ]
 
 
@@ -91,3 +93,13 @@ class UnsupportedVersionError(FormatError):
 
 class CorruptDataError(FormatError):
     """Stored bytes whose checksum or length does not match: the data is never decoded."""
+
+
+class StreamError(MocodecError):
+    """A keyframe stream that failed: the server reported an error or closed the connection, or a
+    message broke the protocol (docs/protocol.md). ``code``: the server's error code or the
+    WebSocket close code, when there is one."""
+
+    def __init__(self, message: str, code=None):
+        self.code = code
+        super().__init__(message)

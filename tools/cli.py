@@ -23,7 +23,7 @@ from ..codec.layout import FORMAT_VERSION
 from ..codec.markers import Markers
 from ..formats.atomic import release_outputs
 from ..formats.load import load_clip, load_with_source
-from . import codec_cmd, export_cmd, keyframes_cmd, report, view_cmd
+from . import codec_cmd, export_cmd, keyframes_cmd, report, serve, view_cmd
 from .info import clip_info, format_clip_info, format_markers_info, markers_info
 from .inputs import add_input_options
 
@@ -163,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_parser(sub)
     export_cmd.add_parser(sub)
     view_cmd.add_parser(sub)
+    serve.add_parser(sub)
     p = sub.add_parser("demo", help="run the main job on the bundled CMU example clip",
                        description="Run the main job on the example clip bundled with mocodec (CMU 09_06, a run).")
     p.add_argument("--out", metavar="DIR", default=None, help="where to write the results (default: a new temporary folder)")
