@@ -152,6 +152,30 @@ def _parse(r: dict) -> Sampled:
                    float(r["fps"]), r["revision"], r["console_errors"])
 
 
+def play_streams(module: Path, jobs: list[dict], timeout_s: float = 300.0) -> list[dict]:
+    """Run the package's JS stream client (``module``, tools/web/mocodec-stream.js) in headless
+    chromium through ``harness/stream.html`` for each job (``{url, clip, tier, live_frames}``:
+    a `mocodec serve` server on 127.0.0.1); returns the page's results, poses decoded as arrays
+    ``rotations (T, J, 4)``, ``translations (T, J, 3)``, ``points (T, J + E, 3)``."""
+    env = {**os.environ, "MOCODEC_CHROMIUM": CHROMIUM, "MOCODEC_TIMEOUT_MS": str(int(timeout_s * 1000))}
+    with tempfile.TemporaryDirectory(prefix="mocodec-stream-") as folder:
+        (Path(folder) / module.name).symlink_to(Path(module).resolve())
+        with serve(Path(folder)) as base:
+            run = subprocess.run(["node", str(WEB / "stream.js"), base, json.dumps(jobs)], cwd=WEB, env=env,
+                                 capture_output=True, text=True, timeout=timeout_s + 60)
+    if run.returncode != 0:
+        raise RuntimeError(f"the browser harness failed: {run.stderr.strip()[-2000:]}")
+    out = []
+    for line in run.stdout.splitlines():
+        r = json.loads(line)
+        if r.get("ok"):
+            T, J, E = r["frames"], r["joints"], r["end_sites"]
+            for key, shape in (("rotations", (T, J, 4)), ("translations", (T, J, 3)), ("points", (T, J + E, 3))):
+                r[key] = np.frombuffer(base64.b64decode(r[key]), dtype="<f8").reshape(shape)
+        out.append(r)
+    return out
+
+
 def validate(files) -> list[dict]:
     """The Khronos glTF-Validator's counts per file: errors, warnings, infos, hints, messages."""
     run = subprocess.run(["node", str(WEB / "validate.js"), *map(str, files)], cwd=WEB, capture_output=True,
