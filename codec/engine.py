@@ -34,7 +34,7 @@ from .kinematics import forward_kinematics
 from .metrics import ACL_SHELL_MM, matrix_columns
 
 __all__ = ["Track", "EngineKeys", "engine_keys", "raw_keys", "evaluate_tracks", "engine_error", "INTERPOLATIONS",
-           "LINEAR", "CUBICSPLINE", "SHORT_SCALE"]
+           "LINEAR", "CUBICSPLINE", "SHORT_SCALE", "slerp_flat"]
 
 LINEAR = "LINEAR"
 CUBICSPLINE = "CUBICSPLINE"
@@ -210,6 +210,9 @@ def _slerp_flat(q0, q1, t, dt):
             np.multiply(c, f, out=c, where=lerp)
     out = np.stack([x, y, z, w], axis=-1)
     return np.where(same[..., None], q0, out)
+
+
+slerp_flat = _slerp_flat  # public: keystream's poses (the same arithmetic as the tracks checked here)
 
 
 def _hermite(p0, c0, p1, c1, p, dt):

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .engine import LINEAR, EngineKeys, Track
+from .engine import LINEAR, EngineKeys, Track, slerp_flat
 from .errors import FormatError
 from .layout import planes, read_planes
 
@@ -351,33 +351,6 @@ def unpack_records(data, joint_count: int, frame_count: int | None = None, what:
     return out
 
 
-def _slerp_flat(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """three.js's `Quaternion.slerpFlat` on ``(..., 4)`` float64 arrays (as `engine` emulates it):
-    equal keys copied, the shorter arc, slerp below a dot of 0.9995, else lerp then normalize."""
-    x0, y0, z0, w0 = np.moveaxis(q0, -1, 0)
-    x1, y1, z1, w1 = (c.copy() for c in np.moveaxis(q1, -1, 0))
-    same = (x0 == x1) & (y0 == y1) & (z0 == z1) & (w0 == w1)
-    dot = x0 * x1 + y0 * y1 + z0 * z1 + w0 * w1
-    neg = dot < 0
-    for c in (x1, y1, z1, w1, dot):
-        np.negative(c, out=c, where=neg)
-    s = 1.0 - t
-    t = np.array(t, dtype=np.float64, copy=True)
-    slerp = dot < 0.9995
-    if slerp.any():
-        theta = np.arccos(dot[slerp])
-        sin = np.sin(theta)
-        s[slerp] = np.sin(s[slerp] * theta) / sin
-        t[slerp] = np.sin(t[slerp] * theta) / sin
-    x, y, z, w = x0 * s + x1 * t, y0 * s + y1 * t, z0 * s + z1 * t, w0 * s + w1 * t
-    lerp = ~slerp & ~same
-    if lerp.any():
-        f = 1.0 / np.sqrt(x * x + y * y + z * z + w * w)
-        for c in (x, y, z, w):
-            np.multiply(c, f, out=c, where=lerp)
-    return np.where(same[..., None], q0, np.stack([x, y, z, w], axis=-1))
-
-
 def linear_poses(header: KeyHeader, channels: dict, times) -> tuple[np.ndarray, np.ndarray]:
     """Local rotations ``(M, J, 4)`` and translations ``(M, J, 3)`` at ``times (M,)`` seconds of
     the keys ``channels`` (``{(joint, channel): (frames, float32 values)}``), computed as three.js
@@ -409,7 +382,7 @@ def linear_poses(header: KeyHeader, channels: dict, times) -> tuple[np.ndarray, 
             alpha = np.where(copy, 0.0, (t - t0) / np.where(copy, 1.0, t1 - t0))
         v0, v1 = kv[s], kv[e]
         if ch == ROTATION:
-            val = _slerp_flat(v0, v1, alpha)
+            val = slerp_flat(v0, v1, alpha, np.float64)
         else:
             w = alpha[..., None]
             val = v0 * (1.0 - w) + v1 * w

@@ -227,3 +227,34 @@ def test_nothing_to_serve_and_missing_sources_are_refused(tmp_path):
         Server([])
     with pytest.raises(InvalidParameterError, match="no such file"):
         Server(live=[("x", str(tmp_path / "missing.bvh"))])
+
+
+def test_serve_command_takes_a_live_source_on_stdin(live_bvh):
+    import re
+    import subprocess
+    import sys
+
+    path, clip = live_bvh
+    proc = subprocess.Popen([sys.executable, "-m", "mocodec.tools.cli", "serve", "--live", "-", "--port", "0",
+                             "--units", clip.unit.name, "--lookahead", "4"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        port = re.search(r"ws://127\.0\.0\.1:(\d+)/", line)
+        assert port, line + proc.stderr.read()
+        text = path.read_text()
+        half = text.index("\n", len(text) // 2)
+        with Client(f"ws://127.0.0.1:{port.group(1)}/") as c:
+            proc.stdin.write(text[:half])  # a capture writes as it goes
+            proc.stdin.flush()
+            s = c.open("stdin")
+            s.wait(frame=10, timeout=30)
+            assert s.info["lookahead_frames"] == 4 and s.ended is None
+            proc.stdin.write(text[half:])
+            proc.stdin.close()
+            assert s.wait_end(timeout=30)["frame_count"] == 60
+            assert _frames_error(clip, s).max() <= 1.0
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    assert proc.returncode in (0, -15)
