@@ -34,7 +34,7 @@ from .kinematics import forward_kinematics
 from .metrics import ACL_SHELL_MM, matrix_columns
 
 __all__ = ["Track", "EngineKeys", "engine_keys", "raw_keys", "evaluate_tracks", "engine_error", "INTERPOLATIONS",
-           "LINEAR", "CUBICSPLINE", "SHORT_SCALE", "slerp_flat"]
+           "LINEAR", "CUBICSPLINE", "SHORT_SCALE", "slerp_flat", "ErrorReference"]
 
 LINEAR = "LINEAR"
 CUBICSPLINE = "CUBICSPLINE"
@@ -831,6 +831,18 @@ def evaluate_tracks(keys: EngineKeys, sample_times: np.ndarray | None = None, fl
                            times.astype(dt)[s], times.astype(dt)[e], ts.astype(dt), copy, dt)
         (rot if track.path == "rotation" else tr)[:, track.joint] = out
     return rot, tr
+
+
+class ErrorReference:
+    """`engine_error` against one clip for many candidate motions: the clip's world motion is
+    computed once (the online encoder checks each block several times)."""
+
+    def __init__(self, clip, shell_mm: float = ACL_SHELL_MM):
+        self._p = _Problem(clip, 1.0, shell_mm)
+
+    def errors(self, rotations: np.ndarray, translations_m: np.ndarray) -> np.ndarray:
+        """``(T, J + E)`` millimetres, as `engine_error`."""
+        return _point_errors(self._p, rotations, translations_m, np.float64) * 1000.0
 
 
 def engine_error(clip, rotations: np.ndarray, translations_m: np.ndarray, shell_mm: float = ACL_SHELL_MM,

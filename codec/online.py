@@ -29,7 +29,7 @@ import numpy as np
 
 from . import quat
 from .clip import Clip
-from .engine import engine_error, short_values, unit_shorts
+from .engine import ErrorReference, short_values, unit_shorts
 from .errors import InvalidClipError, InvalidParameterError
 from .keystream import FLOAT32, NORMALIZED_INT16, ROTATION, TRANSLATION, KeyHeader, KeyRecord, linear_poses
 from .metrics import ACL_SHELL_MM
@@ -104,6 +104,7 @@ class OnlineEncoder:
                         skeleton.end_site_offsets * metres, skeleton.channels)
         self._sk_m = sk_m
         self.header: KeyHeader | None = None
+        self._ref = None
         self.frames_seen = 0
         self._buf_r = np.zeros((0, J, 4))  # frames E .. (E is the last block's end)
         self._buf_t = np.zeros((0, J, 3))
@@ -177,6 +178,7 @@ class OnlineEncoder:
         """Keys of frames E + 1 .. E + B (the buffer holds frames E .. E + B and maybe more)."""
         J = self.skeleton.joint_count
         E = self._E
+        self._ref = None
         src_r, src_t = self._buf_r[: B + 1], self._buf_t[: B + 1]
         # per channel values (B + 1, 2J, 4): rotations, then translations (4th component unused)
         src = np.zeros((B + 1, 2 * J, 4))
@@ -312,8 +314,10 @@ class OnlineEncoder:
         times = (self._E + np.arange(B + 1)) / self.fps
         rot, tr = linear_poses(self.header, channels, times)
         first = 0 if self._E == 0 else 1  # frame 0 once, then each block's new frames
-        ref = Clip(self._sk_m, src_r[first:], src_t[first:], 1.0 / self.fps, UNITS["m"])
-        err = engine_error(ref, rot[first:], tr[first:], self.shell_mm)
+        if self._ref is None:  # the block's source, made once for its repair rounds
+            self._ref = ErrorReference(Clip(self._sk_m, src_r[first:], src_t[first:], 1.0 / self.fps, UNITS["m"]),
+                                       self.shell_mm)
+        err = self._ref.errors(rot[first:], tr[first:])
         if first:
             err = np.vstack([np.zeros((1, err.shape[1])), err])
         local = np.zeros((B + 1, 2 * J, 4))

@@ -415,7 +415,8 @@ class Server:
                 clip.task = asyncio.ensure_future(clip.run())
         self._server = await ws_serve(self._handle, host, port, subprotocols=[PROTOCOL], process_request=admit,
                                       max_size=self.limits.max_message, max_queue=self.limits.max_queue,
-                                      write_limit=self.limits.write_limit, server_header=SERVER)
+                                      write_limit=self.limits.write_limit, server_header=SERVER,
+                                      compression=None)  # keys blocks are packed already; deflate per client costs CPU per client
         return self._server.sockets[0].getsockname()[1]
 
     async def stop(self) -> None:
