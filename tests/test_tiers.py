@@ -115,8 +115,9 @@ def test_tier_requests_that_do_not_fit_are_refused(walk, tiered, tmp_path):
             a.decode(name, tier=3)
     plain = tmp_path / "plain.mch5"
     write_archive(plain, [encode(walk.frames(0, 20))])
-    with Archive(plain) as a, h5py.File(plain) as f:
+    with h5py.File(plain) as f:
         assert int(f.attrs["format_version"]) == 1  # no tiered clip: readable by version-1 decoders
+    with Archive(plain) as a:
         assert a.tiers(a.names[0]) is None
         with pytest.raises(InvalidParameterError, match="has no tiers"):
             a.decode(a.names[0], tier=0)

@@ -135,15 +135,16 @@ def test_tiered_vector_decodes_each_tier():
     with Archive(path) as a:
         (name,) = a.names
         bounds = a.tiers(name)
-        assert bounds == [10.0, 1.0, 0.1]
-        src = read_bvh(VECTORS / "valid" / "run30.bvh", units=a.info(name)["unit"]["name"])
-        for k, bound in enumerate(bounds):
-            clip = a.decode(name, tier=k)
-            np.testing.assert_allclose(clip.rotations, exp[f"{name}/tier{k}/rotations"], atol=1e-12)
-            np.testing.assert_allclose(clip.translations, exp[f"{name}/tier{k}/translations"], atol=1e-12)
-            rot, tr = spec_decoder.decode_file(path, tier=k)[name]
-            assert np.abs(np.abs(np.einsum("tjk,tjk->tj", rot, clip.rotations)) - 1).max() < 1e-12
-            np.testing.assert_allclose(tr, clip.translations, atol=1e-12)
-            err = shell_errors(src.skeleton, src.rotations, src.translations, clip.rotations, clip.translations,
-                               30.0 / src.unit.mm).max() * src.unit.mm
-            assert err <= bound * (1 + 1e-6)
+        unit = a.info(name)["unit"]["name"]
+        clips = [a.decode(name, tier=k) for k in range(len(bounds))]
+    assert bounds == [10.0, 1.0, 0.1]
+    src = read_bvh(VECTORS / "valid" / "run30.bvh", units=unit)
+    for k, (bound, clip) in enumerate(zip(bounds, clips)):
+        np.testing.assert_allclose(clip.rotations, exp[f"{name}/tier{k}/rotations"], atol=1e-12)
+        np.testing.assert_allclose(clip.translations, exp[f"{name}/tier{k}/translations"], atol=1e-12)
+        rot, tr = spec_decoder.decode_file(path, tier=k)[name]
+        assert np.abs(np.abs(np.einsum("tjk,tjk->tj", rot, clip.rotations)) - 1).max() < 1e-12
+        np.testing.assert_allclose(tr, clip.translations, atol=1e-12)
+        err = shell_errors(src.skeleton, src.rotations, src.translations, clip.rotations, clip.translations,
+                           30.0 / src.unit.mm).max() * src.unit.mm
+        assert err <= bound * (1 + 1e-6)
