@@ -326,7 +326,7 @@ class TieredDecoder:
     """
 
     def __init__(self, meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip", stored_bytes: int | None = None):
-        from .decoder import EXPANSION, resolve_skeleton
+        from .decoder import EXPANSION, MAX_FRAMES, resolve_skeleton
 
         self.what = what
         self._dctx = dctx
@@ -346,7 +346,7 @@ class TieredDecoder:
         except (KeyError, TypeError, ValueError) as e:
             raise FormatError(f"{what}: malformed metadata ({e})") from None
         T = meta["frame_count"]
-        if type(T) is not int or T < 1 or not (math.isfinite(unit.metres) and unit.metres > 0) \
+        if type(T) is not int or not 1 <= T <= MAX_FRAMES or not (math.isfinite(unit.metres) and unit.metres > 0) \
                 or not (math.isfinite(frame_time) and frame_time > 0):
             raise FormatError(f"{what}: frame_count, frame_time or unit out of range")
         sk = self.skeleton

@@ -62,7 +62,7 @@ def test_hostile_file_is_one_clean_error_in_bounded_time_and_memory(name, tmp_pa
     for argv in (["info", str(path)], ["info", "--json", str(path)], ["decode", str(path), str(out)]):
         status = main(argv)
         err = capsys.readouterr().err
-        if status == 0 and argv[0] == "info" and "chunk" in name:
+        if status == 0 and argv[0] == "info" and ("chunk" in name or name.startswith("tier_")):  # a tier frame is a chunk
             continue
         assert status == 1 and err.count("\n") == 1 and str(path) in err and "Traceback" not in err and "\x1b" not in err, err
     assert not any(tmp_path.rglob("*.bvh"))
