@@ -105,8 +105,8 @@ def test_the_command_line_stays_small_on_every_hostile_file(tmp_path):
                 err = io.StringIO()
                 with contextlib.redirect_stderr(err):
                     code = main(argv)
-                if (code, err.getvalue()) == (0, "") and argv[0] == "info" and "chunk" in f:
-                    continue  # info reads no chunk
+                if (code, err.getvalue()) == (0, "") and argv[0] == "info" and ("chunk" in f or "/tier_" in f):
+                    continue  # info reads no chunk (a tier frame is a tiered clip's chunk)
                 if code != 1 or err.getvalue().count("\\n") != 1:
                     print(f, argv[0], code, repr(err.getvalue()), file=sys.stderr)
                     sys.exit(3)
