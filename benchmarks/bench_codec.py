@@ -2,6 +2,7 @@
 
     python benchmarks/bench_codec.py sizes      # bytes at the default bound vs ACL, all dev clips
     python benchmarks/bench_codec.py sizes --effort high
+    python benchmarks/bench_codec.py sizes --max-error 1   # another bound, mm
     python benchmarks/bench_codec.py access     # chunked vs unchunked size, container overhead
     python benchmarks/bench_codec.py speed      # encode / decode frames per second, pose latency, memory
     python benchmarks/bench_codec.py keys       # keyframes-only placement against the selector alone
@@ -24,7 +25,7 @@ import numpy as np
 from _common import DATA, best_time
 from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.codec.errors import InvalidParameterError
-from mocodec.codec.metrics import shell_errors
+from mocodec.codec.metrics import bound_errors
 from mocodec.formats.acclaim import read_amc
 from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
@@ -32,9 +33,17 @@ from mocodec.formats.load import load_clip
 ANCHORS = DATA.parent / "anchors"
 
 
-def acl_rows():
+def acl_rows(bound_mm: float = 0.1):
+    """ACL's bytes and worst error per clip at ``bound_mm`` (its precision sweep away from 0.1 mm)."""
     with open(ANCHORS / "acl_2.1_default.csv") as f:
-        return {r["clip"]: r for r in csv.DictReader(f)}
+        rows = {r["clip"]: r for r in csv.DictReader(f)}
+    if abs(bound_mm - 0.1) > 1e-12:
+        with open(ANCHORS / "acl_2.1_precision_sweep.csv") as f:
+            sweep = {r["clip"]: r for r in csv.DictReader(f) if abs(float(r["precision_cm"]) * 10 - bound_mm) < 1e-9}
+        if set(sweep) != set(rows):
+            raise SystemExit(f"ACL's precision sweep has no figures at {bound_mm} mm for every dev clip")
+        rows = {k: dict(acl_compressed_bytes=r["compressed_size"], acl_max_error_cm=r["max_error_cm"]) for k, r in sweep.items()}
+    return rows
 
 
 def _source(key: str) -> Path:
@@ -54,22 +63,23 @@ def _encode_one(args):
         file_bytes = path.stat().st_size
         with Archive(path) as a:
             back = a.decode(a.names[0])
-    err = shell_errors(clip.skeleton, clip.rotations, clip.translations, back.rotations, back.translations,
-                       settings.shell_mm / clip.unit.mm) * clip.unit.mm
-    over = int((err > settings.max_error_mm).sum())
+    err = bound_errors(clip, back, settings.shell_mm)  # the shell, and every joint's and end site's position
+    over = int((err.shell_mm > settings.max_error_mm).sum() + (err.position_mm > settings.max_error_mm).sum())
     meta_bytes = len(enc.frames[0])
-    return enc, key, enc.size, enc.size - meta_bytes, file_bytes, float(err.max()), over, seconds, clip.frame_count, enc.meta["keyframe_count"]
+    worst = (float(err.shell_mm.max()), float(err.position_mm.max()))
+    return enc, key, enc.size, enc.size - meta_bytes, file_bytes, worst, over, seconds, clip.frame_count, enc.meta["keyframe_count"]
 
 
 def sizes(settings=EncoderSettings(), jobs=2):
-    acl = acl_rows()
+    acl = acl_rows(settings.max_error_mm)
     keys = sorted(acl)
     with ProcessPoolExecutor(jobs) as pool:
         results = list(pool.map(_encode_one, [(k, settings) for k in keys]))
     totals = {}
     for _, key, payload, motion, file_bytes, worst, over, seconds, frames, nkeys in results:
         g = key.split("/")[0]
-        t = totals.setdefault(g, dict(clips=0, acl=0, payload=0, motion=0, file=0, over=0, worst=0.0, acl_over=0, acl_worst=0.0))
+        t = totals.setdefault(g, dict(clips=0, acl=0, payload=0, motion=0, file=0, over=0, worst=0.0, worst_pos=0.0, acl_over=0,
+                                      acl_worst=0.0))
         a = acl[key]
         t["clips"] += 1
         t["acl"] += int(a["acl_compressed_bytes"])
@@ -77,15 +87,18 @@ def sizes(settings=EncoderSettings(), jobs=2):
         t["motion"] += motion
         t["file"] += file_bytes
         t["over"] += over
-        t["worst"] = max(t["worst"], worst)
+        t["worst"] = max(t["worst"], worst[0])
+        t["worst_pos"] = max(t["worst_pos"], worst[1])
         t["acl_worst"] = max(t["acl_worst"], float(a["acl_max_error_cm"]) * 10)
         t["acl_over"] += float(a["acl_max_error_cm"]) * 10 > settings.max_error_mm
-    print(f"bound {settings.max_error_mm} mm on a {settings.shell_mm:g} mm shell, every joint and frame")
+    print(f"bound {settings.max_error_mm} mm on a {settings.shell_mm:g} mm shell and on every joint's and end site's "
+          f"position, every frame (ACL's figures: its shell)")
     print(f"{'set':8} {'clips':>5} {'ACL bytes':>10} {'ours file':>10} {'ours data':>10} {'file/ACL':>9} {'data/ACL':>9} "
-          f"{'our worst mm':>12} {'bone-frames over':>16} {'ACL worst mm':>12} {'ACL clips over':>14}")
+          f"{'shell mm':>9} {'point mm':>9} {'errors over':>11} {'ACL worst mm':>12} {'ACL clips over':>14}")
     for g, t in totals.items():
         print(f"{g:8} {t['clips']:>5} {t['acl']:>10,} {t['file']:>10,} {t['payload']:>10,} {t['file'] / t['acl']:>9.3f} "
-              f"{t['payload'] / t['acl']:>9.3f} {t['worst']:>12.4f} {t['over']:>16} {t['acl_worst']:>12.4f} {t['acl_over']:>14}")
+              f"{t['payload'] / t['acl']:>9.3f} {t['worst']:>9.4f} {t['worst_pos']:>9.4f} {t['over']:>11} {t['acl_worst']:>12.4f} "
+              f"{t['acl_over']:>14}")
     # the same clips as one archive per set: a skeleton several clips share is stored once
     with tempfile.TemporaryDirectory() as d:
         for g, t in totals.items():
@@ -242,9 +255,10 @@ def speed():
 if __name__ == "__main__":
     what = [a for a in sys.argv[1:] if not a.startswith("--")] or ["sizes", "access", "speed"]
     effort = "high" if "--effort" in sys.argv and sys.argv[sys.argv.index("--effort") + 1] == "high" else "default"
-    what = [w for w in what if w != effort]
+    bound = sys.argv[sys.argv.index("--max-error") + 1] if "--max-error" in sys.argv else "0.1"
+    what = [w for w in what if w not in (effort, bound)]
     for w in what:
         if w == "sizes":
-            sizes(EncoderSettings(effort=effort))
+            sizes(EncoderSettings(effort=effort, max_error_mm=float(bound)))
         else:
             {"access": access, "speed": speed, "keys": keys_only}[w]()

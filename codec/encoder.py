@@ -2,9 +2,11 @@
 coded, the lattice steps that meet the error bound, the keyframes and chunks, and the integer
 streams that result; then `encode` lays them out as frames (`layout`) and decodes them back.
 
-The bound is ACL's metric (`metrics.shell_errors`): virtual vertices ``shell`` along each joint's
-local axes, object space, every joint and frame. The plan tightens until the decoded motion is
-within the bound everywhere; `encode` returns only bytes that decode to that motion.
+The bound is what `metrics.bound_errors` measures: ACL's metric (virtual vertices ``shell`` along
+each joint's local axes, object space) and the world position of every joint and end site, every
+frame. Every check here runs on `metrics.JointPoints` (each joint's origin, shell vertices and end
+sites). The plan tightens until the decoded motion is within the bound everywhere and raises if
+its final check fails; `encode` returns only bytes that decode to that motion.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from .keyframes import METHODS, select_keyframes
 from .kinematics import forward_kinematics
 from .lattice import Quantized, basis_for, chunk_of_frames, dequantize, quantize, splice
 from .layout import FORMAT_VERSION, compress, pack_chunk, pack_meta, uncoded_rotations, uncoded_translations, zstd_level
-from .metrics import ACL_SHELL_MM, shell_from_world, shell_worst
+from .metrics import ACL_SHELL_MM, JointPoints, matrix_columns, point_errors, points_worst
 from .repair import repair
 from .streams import join, split
 
@@ -41,7 +43,8 @@ class EncoderSettings:
     """What the encoder is asked for. Every field has a unit and a default.
 
     Attributes:
-        max_error_mm: the bound, millimetres on ACL's shell (default 0.1 mm = ACL's 0.01 cm).
+        max_error_mm: the bound, millimetres, on ACL's shell and on the world position of every
+            joint and end site (default 0.1 mm = ACL's 0.01 cm).
         shell_mm: virtual vertex distance from each joint, millimetres (default 30 = ACL's 3 cm).
         keyframes: number of keyframes; None lets the encoder choose the smallest file.
         keyframe_ratio: keyframes as a fraction of frames (instead of ``keyframes``).
@@ -96,7 +99,7 @@ class Plan:
     chunk_starts: np.ndarray  # (C,) first frame of each chunk
     const_rotations: np.ndarray  # (J, 4) used for joints whose rotation is not coded
     const_translations: np.ndarray  # (J, 3) used for joints whose translation is not coded
-    max_error_mm: float  # measured worst shell error of the decoded motion
+    max_error_mm: float  # measured worst error of the decoded motion (shell, joint and end-site positions)
     worst_joint: int
     worst_frame: int
     residuals: bool
@@ -106,18 +109,24 @@ class Plan:
 
 
 def levers(skeleton, shell: float) -> np.ndarray:
-    """Per joint: the farthest any joint below it (itself included) plus the shell reaches, at rest.
+    """Per joint: the farthest any point below it (itself included) reaches, at rest: a joint
+    below plus the shell, or an end site below.
 
-    A rotation error of e radians at joint j moves those vertices by up to ``lever_j * e``.
+    A rotation error of e radians at joint j moves those points by up to ``lever_j * e``.
     """
-    rest = skeleton.rest_positions(end_sites=False)
     count = skeleton.joint_count
+    rest = skeleton.rest_positions(end_sites=True)
+    # every point with the joint it hangs from and what it adds: the shell for a joint, nothing for an end site
+    owner = np.concatenate([np.arange(count), skeleton.end_site_parents])
+    extra = np.concatenate([np.full(count, shell), np.zeros(skeleton.end_site_parents.size)])
     lever = np.full(count, shell)
-    for v in range(count):
-        a = v
-        while a >= 0:
-            lever[a] = max(lever[a], float(np.linalg.norm(rest[v] - rest[a])) + shell)
-            a = skeleton.parents[a]
+    point = np.arange(owner.size)
+    anc = owner
+    while point.size:  # one ancestor level up per pass, every point at once: depth passes
+        np.maximum.at(lever, anc, np.linalg.norm(rest[point] - rest[anc], axis=1) + extra[point])
+        anc = skeleton.parents[anc]
+        keep = anc >= 0
+        point, anc = point[keep], anc[keep]
     return lever
 
 
@@ -225,9 +234,10 @@ def _float32_down(x: np.ndarray) -> np.ndarray:
     return f.astype(np.float64)
 
 
-def _measure(skeleton, world, rotations, translations, shell):
+def _measure(skeleton, world, rotations, translations, points):
+    """Exact errors ``(T, J)`` of decoded local motion (`metrics.point_errors`)."""
     wr, wp = forward_kinematics(skeleton, rotations, translations)
-    return shell_from_world(world[0], world[1], wr, wp, shell)
+    return point_errors(world[0], world[1], wr, wp, points, np.arange(skeleton.joint_count))
 
 
 def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
@@ -243,6 +253,8 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     # (SPEC.md 6.4), which must never tip a bone-frame over it
     bound = settings.max_error_mm / mm * (1.0 - 1e-9)
     shell = settings.shell_mm / mm
+    points = JointPoints.of(sk, shell)
+    by_joint = np.arange(sk.joint_count)[:, None]  # joint of each row of joint-major arrays
     world = forward_kinematics(sk, clip.rotations, clip.translations)
     world_r_jm = np.ascontiguousarray(np.swapaxes(world[0], 0, 1))  # joint-major, as quantize's
     world_p_jm = np.ascontiguousarray(np.swapaxes(world[1], 0, 1))
@@ -288,9 +300,9 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
 
     def check(lat, keys, residuals):
         if residuals:  # every frame decodes to its lattice value: quantize's own FK is the decoder's
-            return shell_worst(world_r_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, shell).T
+            return points_worst(world_r_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, points, by_joint).T
         r, t = rebuild(lat, keys, starts, frames, residuals, const_rot, const_tr)
-        return _measure(sk, world, r, t, shell)
+        return _measure(sk, world, r, t, points)
 
     stats: dict = {"passes": 0}
     residuals = settings.residuals
@@ -301,11 +313,11 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
             lat = _grow_steps(lat, lattice_with, error_of, bound, stats)
             err = error_of(lat)
             for factor in BOLDER_HIGH:  # the boldest that can be mended
-                bolder = _bolder(sk, world4, lat.rot_steps * factor, lat.tr_steps, lattice_with, bound, shell, starts, stats)
+                bolder = _bolder(sk, world4, lat.rot_steps * factor, lat.tr_steps, lattice_with, bound, points, starts, stats)
                 if bolder is not None:
                     lat, err = bolder
                     break
-            lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, shell, starts, stats)
+            lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, points, starts, stats)
         else:
             # one pass at the guess tells the largest scale that holds the bound (to the +-8 %
             # of its jumps): go BOLDER from there, and search only if that cannot be mended.
@@ -316,14 +328,14 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
             part = quantize_rows(rs, ts, rows, np.searchsorted(rows, probe))
             _check_range(part, settings)
-            worst = float(shell_worst(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
-                                      part.jm_world_positions, shell).max())
+            worst = float(points_worst(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
+                                       part.jm_world_positions, points, by_joint).max())
             stats["passes"] += 1
             stats["trace"] = [(SCALE_GUESS, worst / bound)]
             if not 0.92 * bound <= worst <= bound:
                 scale *= 0.975 * bound / max(worst, 1e-30)
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-            bolder = _bolder(sk, world4, rs * BOLDER, ts, lattice_with, bound, shell, starts, stats)
+            bolder = _bolder(sk, world4, rs * BOLDER, ts, lattice_with, bound, points, starts, stats)
             if bolder is not None:
                 lat, err = bolder
                 stats["scale"] = scale * BOLDER
@@ -345,12 +357,13 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
         plan.decoded = (lat.decoded_rotations, lat.decoded_translations)
     else:
         plan.decoded = rebuild(lat, keys, starts, frames, False, const_rot, const_tr)
-        err = _measure(sk, world, plan.decoded[0], plan.decoded[1], shell)
+        err = _measure(sk, world, plan.decoded[0], plan.decoded[1], points)
     t, j = np.unravel_index(int(np.argmax(err)), err.shape)
     plan.max_error_mm = float(err[t, j]) * mm
     plan.worst_joint, plan.worst_frame = int(j), int(t)
-    if plan.max_error_mm > settings.max_error_mm:
-        raise AssertionError("internal: the plan breaks its own bound")  # never written
+    if not plan.max_error_mm <= settings.max_error_mm:
+        raise AssertionError(f"internal: the plan breaks its own bound ({plan.max_error_mm:.6g} mm at joint "
+                             f"{sk.names[j]!r}, frame {t})")  # never written
     return plan
 
 
@@ -416,7 +429,7 @@ BOLDER = 1.3
 BOLDER_HIGH = (1.45, 1.3, 1.15)  # on the per-joint steps `_grow_steps` found
 
 
-def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, shell: float, starts, stats: dict):
+def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, points, starts, stats: dict):
     """``(lattice, errors)`` with these steps and the bound held by `repair.repair`, or None
     when it cannot be mended. (Callers grow the rotation steps only: moving rotation integers
     cannot mend a translation's rounding.)"""
@@ -431,7 +444,7 @@ def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, sh
         return lattice_with(rs, tr_steps, force, only=force[0], base=trial)
 
     try:
-        mended = repair(skeleton, world, trial, requantize, bound, shell, starts)  # world: (W, P, W_jm, P_jm)
+        mended = repair(skeleton, world, trial, requantize, bound, points, starts)  # world: (W, P, W_jm, P_jm)
     except InvalidParameterError:  # a frame re-quantized apart from its spinning chunk ran off the lattice
         mended = None
     stats["passes"] += passes[0]
@@ -449,12 +462,12 @@ def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, sh
 GROW_MENDED = (1.25, 1.1)
 
 
-def _grow_mended(skeleton, world, lat, err, lattice_with, bound, shell, starts, stats):
+def _grow_mended(skeleton, world, lat, err, lattice_with, bound, points, starts, stats):
     for factor in GROW_MENDED:
         for i in range(lat.rot_steps.size):
             rs = lat.rot_steps.copy()
             rs[i] *= factor
-            bolder = _bolder(skeleton, world, rs, lat.tr_steps, lattice_with, bound, shell, starts, stats)
+            bolder = _bolder(skeleton, world, rs, lat.tr_steps, lattice_with, bound, points, starts, stats)
             if bolder is not None:
                 lat, err = bolder
     return lat, err

@@ -1,6 +1,13 @@
 """Reconstruction error: world joint positions, local rotations, and ACL's virtual-vertex shell.
 
-All distances come back in millimetres (the clip's unit times `Unit.mm`).
+The encoder's bound is `bound_errors`: ACL's shell (three virtual vertices ``shell`` along
+each joint's local axes, object space) and the world position of every joint and end site, on
+every frame. In the encoder's own checks each joint carries the points that move rigidly with it
+(`JointPoints`: its origin, its shell vertices, the end sites hanging from it), so one number
+per bone-frame covers all of them.
+
+Public functions return millimetres (the clip's unit times `Unit.mm`); the ``points_*`` ones
+work in the clip's units.
 """
 
 from __future__ import annotations
@@ -13,7 +20,8 @@ from . import quat
 from .kinematics import forward_kinematics
 from .skeleton import Skeleton
 
-__all__ = ["PoseError", "pose_error", "shell_errors", "matrix_columns", "ACL_SHELL_MM"]
+__all__ = ["PoseError", "pose_error", "BoundErrors", "bound_errors", "shell_errors", "matrix_columns", "JointPoints",
+           "point_errors", "points_worst", "world_points", "vertex_names", "ACL_SHELL_MM"]
 
 # ACL's default metric: virtual vertices 3 cm along each bone's local axes.
 ACL_SHELL_MM = 30.0
@@ -48,12 +56,8 @@ class PoseError:
 
 
 def world_points(skeleton: Skeleton, rotations, translations) -> np.ndarray:
-    wr, wp = forward_kinematics(skeleton, rotations, translations)
-    if skeleton.end_site_parents.size == 0:
-        return wp
-    par = skeleton.end_site_parents
-    tips = wp[:, par] + quat.rotate(wr[:, par], skeleton.end_site_offsets[None])
-    return np.concatenate([wp, tips], axis=1)
+    """World positions of every joint, then every end site: ``(T, J + E, 3)``."""
+    return _with_end_sites(skeleton, *forward_kinematics(skeleton, rotations, translations))
 
 
 def vertex_names(skeleton: Skeleton) -> list[str]:
@@ -78,6 +82,57 @@ def pose_error(clip, rotations: np.ndarray, translations: np.ndarray) -> PoseErr
         worst_joint=vertex_names(sk)[v],
         worst_frame=int(t),
     )
+
+
+@dataclass(frozen=True)
+class BoundErrors:
+    """What the encoder's bound covers, measured on a decoded clip (millimetres).
+
+    Attributes:
+        shell_mm: ``(T, J)`` ACL's shell error of every joint and frame.
+        position_mm: ``(T, J + E)`` world position error of every joint, then every end site.
+        point_names: the ``J + E`` names of ``position_mm``'s columns (end sites as ``name/end``).
+        joint_names: the ``J`` names of ``shell_mm``'s columns.
+    """
+
+    shell_mm: np.ndarray
+    position_mm: np.ndarray
+    point_names: tuple
+    joint_names: tuple
+
+    @property
+    def max_mm(self) -> float:
+        """The number the bound limits: the larger of the two maxima."""
+        return max(float(self.shell_mm.max()), float(self.position_mm.max()))
+
+    def worst(self) -> tuple[str, str, int, float]:
+        """``(metric, joint or end site, frame, mm)`` where ``max_mm`` happens; metric is
+        ``"shell"`` or ``"position"``."""
+        shell = np.unravel_index(int(np.argmax(self.shell_mm)), self.shell_mm.shape)
+        pos = np.unravel_index(int(np.argmax(self.position_mm)), self.position_mm.shape)
+        if self.shell_mm[shell] >= self.position_mm[pos]:
+            return "shell", self.joint_names[shell[1]], int(shell[0]), float(self.shell_mm[shell])
+        return "position", self.point_names[pos[1]], int(pos[0]), float(self.position_mm[pos])
+
+
+def bound_errors(source, decoded, shell_mm: float = ACL_SHELL_MM) -> BoundErrors:
+    """The errors the encoder's bound holds on: ``decoded`` (a `Clip`, or ``(rotations (T, J,
+    4), translations (T, J, 3))``) against the clip ``source``, every frame."""
+    sk = source.skeleton
+    rot, tr = (decoded.rotations, decoded.translations) if hasattr(decoded, "rotations") else decoded
+    mm = source.unit.mm
+    wra, wpa = forward_kinematics(sk, source.rotations, source.translations)
+    wrb, wpb = forward_kinematics(sk, rot, tr)
+    shell = shell_from_world(wra, wpa, wrb, wpb, shell_mm / mm) * mm
+    dist = np.linalg.norm(_with_end_sites(sk, wra, wpa) - _with_end_sites(sk, wrb, wpb), axis=-1) * mm
+    return BoundErrors(shell, dist, tuple(vertex_names(sk)), tuple(sk.names))
+
+
+def _with_end_sites(skeleton, wr, wp):
+    par = skeleton.end_site_parents
+    if par.size == 0:
+        return wp
+    return np.concatenate([wp, wp[:, par] + quat.rotate(wr[:, par], skeleton.end_site_offsets[None])], axis=1)
 
 
 def matrix_columns(q: np.ndarray) -> np.ndarray:
@@ -129,18 +184,70 @@ def shell_from_world(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
     return np.sqrt(worst)
 
 
-def shell_worst(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
-    """Like `shell_from_world` (quaternions ``(..., 4)`` and positions ``(..., 3)``), but exact
-    only where a bone-frame could be the worst: elsewhere it holds a cheap upper bound that is
-    below the true maximum. ``max`` and ``argmax`` of the result are exact; the encoder's bound
-    check needs nothing else.
+@dataclass(frozen=True, eq=False)
+class JointPoints:
+    """The points each joint carries in the encoder's bound check, in its own frame: its origin
+    (the joint's world position), ACL's three shell vertices, and the end sites hanging from it.
 
-    The bound: a vertex moves by at most ``|ΔR v| + |Δp| <= 2 shell sin(θ/2) + |Δp|``, with θ the
-    angle between the two rotations, ``sin(θ/2) = sqrt(1 - (qa·qb)²)``.
+    Attributes:
+        shell: the shell distance, clip units.
+        ends: ``(J, K, 3)`` each joint's end-site offsets, padded with zeros (the origin, which
+            is checked anyway); K is the most end sites any joint has, 0 when none has one.
+        has_ends: ``(J,)`` joints with at least one end site.
+        reach: ``(J,)`` the farthest of a joint's points from its origin.
+    """
+
+    shell: float
+    ends: np.ndarray
+    has_ends: np.ndarray
+    reach: np.ndarray
+
+    @classmethod
+    def of(cls, skeleton: Skeleton, shell: float) -> "JointPoints":
+        count = skeleton.joint_count
+        par = skeleton.end_site_parents
+        per = np.bincount(par, minlength=count)
+        ends = np.zeros((count, int(per.max(initial=0)), 3))
+        if par.size:
+            order = np.argsort(par, kind="stable")
+            slot = np.arange(par.size) - np.searchsorted(par[order], par[order])  # rank among its joint's end sites
+            ends[par[order], slot] = skeleton.end_site_offsets[order]
+        reach = np.maximum(shell, np.linalg.norm(ends, axis=-1).max(axis=1, initial=0.0))
+        return cls(float(shell), ends, per > 0, reach)
+
+
+def point_errors(wra, wpa, wrb, wpb, points: JointPoints, joints) -> np.ndarray:
+    """Per bone-frame, the largest distance between a point of the joint (`JointPoints`) moved
+    by the original (a) and by the decoded (b) world transform. ``joints``: each element's
+    joint index, an integer array broadcasting to the output shape (``wra.shape[:-1]``
+    broadcast with ``wrb.shape[:-1]``)."""
+    dp = wpa - wpb
+    err = np.maximum(shell_from_world(wra, wpa, wrb, wpb, points.shell), np.sqrt(np.einsum("...k,...k->...", dp, dp)))
+    if points.ends.shape[1]:
+        jb = np.broadcast_to(joints, err.shape)
+        idx = np.nonzero(points.has_ends[jb])
+        if idx[0].size:
+            shape = err.shape
+            qa, qb = np.broadcast_to(wra, shape + (4,))[idx], np.broadcast_to(wrb, shape + (4,))[idx]
+            o = points.ends[jb[idx]]  # (n, K, 3)
+            d = quat.rotate(qa[:, None], o) - quat.rotate(qb[:, None], o) + np.broadcast_to(dp, shape + (3,))[idx][:, None]
+            err[idx] = np.maximum(err[idx], np.sqrt(np.einsum("nkr,nkr->nk", d, d)).max(axis=1))
+    return err
+
+
+def points_worst(wra, wpa, wrb, wpb, points: JointPoints, joints) -> np.ndarray:
+    """Like `point_errors` (all four arrays of one shape), but exact only where a bone-frame could be the worst:
+    elsewhere it holds a cheap upper bound that is below the true maximum. ``max`` and
+    ``argmax`` of the result are exact; the encoder's bound check needs nothing else.
+
+    The bound: a point at distance r from the joint moves by at most
+    ``|ΔR v| + |Δp| <= 2 r sin(θ/2) + |Δp|``, with θ the angle between the two rotations,
+    ``sin(θ/2) = sqrt(1 - (qa·qb)²)``, and r the joint's reach.
     """
     dot = np.abs(np.einsum("...k,...k->...", wra, wrb))
     dp = wpa - wpb
-    upper = 2.0 * shell * np.sqrt(np.maximum(0.0, 1.0 - dot * dot)) + np.sqrt(np.einsum("...k,...k->...", dp, dp))
+    jb = np.broadcast_to(joints, dot.shape)
+    upper = 2.0 * points.reach[jb] * np.sqrt(np.maximum(0.0, 1.0 - dot * dot)) + np.sqrt(np.einsum("...k,...k->...", dp, dp))
     out = upper.copy()
     done = np.zeros(upper.shape, dtype=bool)
     level = 0.5 * float(upper.max())
@@ -148,7 +255,7 @@ def shell_worst(wra, wpa, wrb, wpb, shell: float) -> np.ndarray:
         todo = (upper >= level) & ~done
         if todo.any():
             idx = np.nonzero(todo)
-            out[idx] = shell_from_world(wra[idx], wpa[idx], wrb[idx], wpb[idx], shell)
+            out[idx] = point_errors(wra[idx], wpa[idx], wrb[idx], wpb[idx], points, jb[idx])
             done[idx] = True
         exact_max = float(out[done].max()) if done.any() else 0.0
         if not ((upper > exact_max) & ~done).any():

@@ -1,7 +1,7 @@
 """Bolder lattices: a larger step on every joint, and the few bone-frames it puts over the bound
 brought back under it by moving single integers to a neighbouring lattice point.
 
-The worst shell error of a lattice is a maximum over every joint and frame, set by the rare
+The worst error of a lattice (`metrics.JointPoints`) is a maximum over every joint and frame, set by the rare
 frames where several joints' rounding errors line up. At 1.3 times the largest global step that
 holds the bound, about one bone-frame in 200 is over it (517 of 109,631 on 19 dev clips at
 0.1 mm), while every value's integers shrink by a factor of 1.3. For each such bone-frame the
@@ -12,7 +12,7 @@ then quantized again, closed loop, with the moved integers fixed (`lattice.quant
 ``force``), and checked exactly; another round fixes what the estimate missed. The caller
 keeps the lattice only if nothing is left over the bound.
 
-The estimate: moving joint ``a``'s rotation by ``Δ`` in the world turns its shell, and shifts
+The estimate: moving joint ``a``'s rotation by ``Δ`` in the world turns its points (shell, end sites), and shifts
 each child subtree rigidly by ``Δ v - v`` (``v`` the child's offset from ``a``, decoded), since
 closed-loop quantization puts the children's rotations back on the original (and re-quantizes a
 child's coded translation to its original place).
@@ -26,36 +26,37 @@ import numpy as np
 
 from . import quat
 from .lattice import Quantized, chunk_of_frames
-from .metrics import shell_from_world, shell_worst
+from .metrics import JointPoints, point_errors, points_worst
 
 __all__ = ["exact_errors", "repair"]
 
 _MOVES = np.array([d for d in product((-1, 0, 1), repeat=3) if any(d)], dtype=np.int64)  # (26, 3)
 
 
-def exact_errors(world, lat: Quantized, shell: float, bound: float, rows=None) -> np.ndarray:
-    """Shell errors ``(T, J)``, or of frames ``rows`` (``world`` as `repair` takes it): exact
-    wherever above ``bound`` (and at the maximum), an upper bound below it elsewhere
-    (`metrics.shell_worst`)."""
+def exact_errors(world, lat: Quantized, points: JointPoints, bound: float, rows=None) -> np.ndarray:
+    """Errors ``(T, J)`` of every joint's points (`metrics.JointPoints`), or of frames ``rows``
+    (``world`` as `repair` takes it): exact wherever above ``bound`` (and at the maximum), an
+    upper bound below it elsewhere (`metrics.points_worst`)."""
     W, P, W_jm, P_jm = world
     wr, wp = lat.jm_world_rotations, lat.jm_world_positions
     if rows is not None:
         W, P, W_jm, P_jm, wr, wp = W[rows], P[rows], W_jm[:, rows], P_jm[:, rows], wr[:, rows], wp[:, rows]
-    err = shell_worst(W_jm, P_jm, wr, wp, shell).T
+    err = points_worst(W_jm, P_jm, wr, wp, points, np.arange(W_jm.shape[0])[:, None]).T
     over = np.nonzero(err > bound)
     if over[0].size:
-        err[over] = shell_from_world(W[over], P[over], wr[over[1], over[0]], wp[over[1], over[0]], shell)
+        err[over] = point_errors(W[over], P[over], wr[over[1], over[0]], wp[over[1], over[0]], points, over[1])
     return err
 
 
-def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: float, chunk_starts: np.ndarray,
+def repair(skeleton, world, lat: Quantized, requantize, bound: float, points: JointPoints, chunk_starts: np.ndarray,
            rounds: int = 4, target: float = 0.97):
     """``(lattice, moved integers, errors (T, J))`` with every bone-frame within ``bound``, or None.
 
     ``world``: the original's world rotations and positions, time-major, then the same
     joint-major (contiguous copies, for the exact check); ``requantize(force)``
     quantizes the same clip with the same steps and ``force`` (`lattice.quantize`), returning
-    the lattice and the frames that may have changed.
+    the lattice and the frames that may have changed; ``points`` the points each joint carries
+    in the check.
     """
     W, P = world[:2]
     frames, J = W.shape[:2]
@@ -73,12 +74,12 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
     chunk = chunk_of_frames(chunk_starts, frames)
     cap = max(50, frames * J // 250)  # more than this and the step is too bold to mend
     forced: dict = {}
-    err = exact_errors(world, lat, shell, bound)
+    err = exact_errors(world, lat, points, bound)
     for done in range(rounds + 1):
         is_over = err > bound
         over = np.nonzero(is_over)
         if over[0].size == 0:  # mended; after moves the maximum is made exact, as the plan reports it
-            return lat, len(forced), (err if not forced else exact_errors(world, lat, shell, bound))
+            return lat, len(forced), (err if not forced else exact_errors(world, lat, points, bound))
         if done == rounds or over[0].size > cap:
             return None
         wr, wp = lat.jm_world_rotations, lat.jm_world_positions  # joint-major: [joint, frame]
@@ -107,7 +108,7 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
             ref = quat.from_mrp((lat.jm_rot_ref[col, chunk[t]] * lat.rot_steps[col]) @ basis_t)
             local = quat.mul(ref[:, None], quat.from_mrp(((n0[:, None] + _MOVES) * lat.rot_steps[col]) @ basis_t))
             Ra = quat.mul(wr[parents[a], t][:, None], local) if parents[a] >= 0 else local  # (n, 26, 4)
-            score = shell_from_world(W[t, a][:, None], P[t, a][:, None], Ra, wp[a, t][:, None], shell)
+            score = point_errors(W[t, a][:, None], P[t, a][:, None], Ra, wp[a, t][:, None], points, a)
             score[is_over[t, a] & (cand_j[rows] != a)] = 0.0  # another bone-frame's own move mends it
             turn = quat.mul(Ra, quat.conj(wr[a, t])[:, None])
             for c in kids[a]:
@@ -117,8 +118,8 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
                 else:
                     v = wp[c, t] - wp[a, t]  # (n, 3)
                     shift = (quat.rotate(turn, v[:, None]) - v[:, None])[:, :, None]  # (n, 26, 1, 3)
-                e = shell_from_world(W[t][:, sub][:, None], P[t][:, sub][:, None], np.swapaxes(wr[sub][:, t], 0, 1)[:, None],
-                                     np.swapaxes(wp[sub][:, t], 0, 1)[:, None] + shift, shell)  # (n, 26, |sub|)
+                e = point_errors(W[t][:, sub][:, None], P[t][:, sub][:, None], np.swapaxes(wr[sub][:, t], 0, 1)[:, None],
+                                 np.swapaxes(wp[sub][:, t], 0, 1)[:, None] + shift, points, np.asarray(sub))  # (n, 26, |sub|)
                 others = is_over[t][:, sub] & (np.asarray(sub)[None] != cand_j[rows][:, None])  # left to their own moves
                 score = np.maximum(score, np.where(others[:, None], 0.0, e).max(axis=2))
             k = np.argmin(score, axis=1)
@@ -147,4 +148,4 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, shell: flo
         force = (np.array([k[0] for k in keys]), np.array([k[1] for k in keys]), np.array([forced[k] for k in keys]))
         lat, rows = requantize(force)
         err = err.copy()
-        err[rows] = exact_errors(world, lat, shell, bound, rows)  # the other frames did not change
+        err[rows] = exact_errors(world, lat, points, bound, rows)  # the other frames did not change

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from mocodec.codec.clip import Clip
 from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.codec.errors import FormatError, InputNotFoundError, InvalidClipError, InvalidParameterError
-from mocodec.codec.metrics import shell_errors
+from mocodec.codec.metrics import bound_errors, shell_errors
 from mocodec.codec.skeleton import Skeleton
 from mocodec.formats.container import Archive, write_archive
 from mocodec.formats.load import load_clip
@@ -35,9 +35,10 @@ def roundtrip(clip, settings, tmp_path, name="c.mch5"):
 def test_default_bound_holds_on_every_joint_and_frame(row, tmp_path):
     clip = load_clip(row["file"])
     back, _ = roundtrip(clip, EncoderSettings(), tmp_path)
-    err = shell_mm(clip, back)
-    assert err.shape == (clip.frame_count, clip.joint_count)
-    assert err.max() <= 0.1, f"worst {err.max():.5f} mm"
+    err = bound_errors(clip, back)  # ACL's shell, and every joint's and end site's world position
+    assert err.shell_mm.shape == (clip.frame_count, clip.joint_count)
+    assert err.position_mm.shape == (clip.frame_count, clip.joint_count + clip.skeleton.end_site_parents.size)
+    assert err.shell_mm.max() <= 0.1 and err.position_mm.max() <= 0.1, f"worst {err.worst()}"
     assert back.skeleton.names == clip.skeleton.names and back.frame_time == clip.frame_time
 
 

@@ -78,9 +78,17 @@ def test_from_euler_matches_scipy(axes):
     np.testing.assert_allclose(np.abs(np.einsum("...k,...k->...", ours, ref)), 1.0, atol=1e-12)
 
 
-def test_shell_worst_finds_the_exact_maximum():
-    from mocodec.codec.metrics import shell_from_world, shell_worst
+def test_points_worst_finds_the_exact_maximum():
+    """The encoder's fast check: exact at the maximum, an upper bound elsewhere, over joints
+    with and without end sites (one far beyond the shell)."""
+    from mocodec.codec.metrics import JointPoints, point_errors, points_worst
+    from mocodec.codec.skeleton import Skeleton
 
+    sk = Skeleton(names=tuple(f"j{i}" for i in range(100)), parents=np.arange(-1, 99), offsets=np.ones((100, 3)),
+                  end_site_parents=np.array([5, 5, 40, 99]), end_site_offsets=np.array([[0, 0, 90.0], [1, 2, 3], [5, 0, 0], [0, 200, 0]]))
+    points = JointPoints.of(sk, 30.0)
+    assert points.reach[99] == 200.0 and points.reach[0] == 30.0 and points.ends.shape == (100, 2, 3)
+    joints = np.arange(100)[None]
     rng = np.random.default_rng(0)
     for trial in range(10):
         qa = Rotation.random(2000, random_state=trial).as_quat().reshape(20, 100, 4)
@@ -88,8 +96,17 @@ def test_shell_worst_finds_the_exact_maximum():
         qb = quat.mul(qa, noise.reshape(20, 100, 4))
         pa = rng.normal(size=(20, 100, 3))
         pb = pa + rng.normal(scale=10 ** rng.uniform(-4, -1), size=pa.shape)
-        exact = shell_from_world(qa, pa, qb, pb, 30.0)
-        fast = shell_worst(qa, pa, qb, pb, 30.0)
+        exact = point_errors(qa, pa, qb, pb, points, joints)
+        # by hand: the origin, the three shell vertices and the joint's end sites
+        local = np.concatenate([np.zeros((1, 3)), 30.0 * np.eye(3)])
+        want = np.linalg.norm(quat.rotate(qa[..., None, :], local) + pa[..., None, :]
+                              - quat.rotate(qb[..., None, :], local) - pb[..., None, :], axis=-1).max(axis=-1)
+        for e, j in enumerate(sk.end_site_parents):
+            o = sk.end_site_offsets[e]
+            tip = np.linalg.norm(quat.rotate(qa[:, j], o) + pa[:, j] - quat.rotate(qb[:, j], o) - pb[:, j], axis=-1)
+            want[:, j] = np.maximum(want[:, j], tip)
+        np.testing.assert_allclose(exact, want, rtol=1e-9, atol=1e-12)
+        fast = points_worst(qa, pa, qb, pb, points, joints)
         assert fast.max() == pytest.approx(exact.max(), rel=1e-12) and np.argmax(fast) == np.argmax(exact)
         assert (fast >= exact - 1e-12).all()  # elsewhere an upper bound
 

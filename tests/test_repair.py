@@ -7,6 +7,7 @@ import pytest
 from mocodec.codec import encoder as E
 from mocodec.codec.kinematics import forward_kinematics
 from mocodec.codec.lattice import Quantized, quantize, splice
+from mocodec.codec.metrics import JointPoints
 from mocodec.codec.repair import exact_errors, repair
 from mocodec.codec.encoder import encode
 from mocodec.formats.load import load_clip
@@ -34,7 +35,7 @@ def _setup(clip, bold: float):
     def full(force=None):
         return frames_of(np.arange(clip.frame_count), starts, force)
 
-    return world, bound, shell, starts, full, frames_of
+    return world, bound, JointPoints.of(clip.skeleton, shell), starts, full, frames_of
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,7 @@ def hdm(data_dir):
 
 
 def test_a_frame_subset_requantized_and_spliced_is_the_whole_clip_requantized(hdm):
-    world, bound, shell, starts, full, frames_of = _setup(hdm, 0.7)
+    world, bound, points, starts, full, frames_of = _setup(hdm, 0.7)
     base = full()
     frames = np.array([3, 70, 128, 129, 200])  # 128 starts a chunk: that chunk comes whole
     cols = np.array([2, 5, 0, 7, 3])
@@ -61,9 +62,9 @@ def test_a_frame_subset_requantized_and_spliced_is_the_whole_clip_requantized(hd
 
 
 def test_repair_mends_a_bolder_lattice(hdm):
-    world, bound, shell, starts, full, _ = _setup(hdm, 0.7)  # about 1.3 times the scale that holds
+    world, bound, points, starts, full, _ = _setup(hdm, 0.7)  # about 1.3 times the scale that holds
     trial = full()
-    before = exact_errors(world, trial, shell, bound)
+    before = exact_errors(world, trial, points, bound)
     assert (before > bound).sum() > 0  # the bolder lattice breaks the bound somewhere...
     calls = []
 
@@ -71,17 +72,17 @@ def test_repair_mends_a_bolder_lattice(hdm):
         calls.append(force[0].size)
         return full(force), np.arange(hdm.frame_count)
 
-    mended = repair(hdm.skeleton, world, trial, requantize, bound, shell, starts)
+    mended = repair(hdm.skeleton, world, trial, requantize, bound, points, starts)
     assert mended is not None
     lat, moved, err = mended
     assert 0 < moved <= 3 * (before > bound).sum() and calls  # ...and a few moved integers mend it
-    truth = exact_errors(world, lat, shell, bound)
+    truth = exact_errors(world, lat, points, bound)
     assert truth.max() <= bound and np.isclose(err.max(), truth.max())
 
 
 def test_repair_gives_up_on_a_lattice_far_too_coarse(hdm):
-    world, bound, shell, starts, full, _ = _setup(hdm, 2.0)
-    assert repair(hdm.skeleton, world, full(), lambda f: (full(f), np.arange(hdm.frame_count)), bound, shell, starts) is None
+    world, bound, points, starts, full, _ = _setup(hdm, 2.0)
+    assert repair(hdm.skeleton, world, full(), lambda f: (full(f), np.arange(hdm.frame_count)), bound, points, starts) is None
 
 
 def test_the_encoder_writes_fewer_bytes_with_mended_lattices(hdm, monkeypatch):

@@ -29,7 +29,7 @@ import zstandard
 from ..codec.encoder import DEFAULT_METHOD, EncoderSettings, encode
 from ..codec.errors import InvalidParameterError, MocodecError
 from ..codec.keyframes import METHODS
-from ..codec.metrics import shell_errors, world_points
+from ..codec.metrics import bound_errors, world_points
 from ..codec import quat
 from ..formats.atomic import atomic_writer
 from ..formats.container import Archive, write_archive
@@ -199,11 +199,8 @@ def measure_clip(task) -> dict:
             with Archive(out) as arc:
                 back = arc.decode(arc.names[0])
             decode_s = time.perf_counter() - t
-            a = world_points(clip.skeleton, clip.rotations, clip.translations)
-            b = world_points(back.skeleton, back.rotations, back.translations)
-            dist = np.linalg.norm(a - b, axis=-1) * clip.unit.mm
-            shell = shell_errors(clip.skeleton, clip.rotations, clip.translations, back.rotations, back.translations,
-                                 settings.shell_mm / clip.unit.mm) * clip.unit.mm
+            measured = bound_errors(clip, back, settings.shell_mm)  # what the bound covers
+            dist, shell = measured.position_mm, measured.shell_mm
             rot = np.degrees(quat.angle(quat.mul(quat.conj(clip.rotations), back.rotations)))
             vmax, vrms = _velocity_error(clip, back)
             acl_bytes, acl_err = anchors.get(round(settings.max_error_mm, 6), (None, None))
