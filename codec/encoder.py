@@ -319,26 +319,28 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
                     break
             lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, points, starts, stats)
         else:
-            # one pass at the guess tells the largest scale that holds the bound (to the +-8 %
-            # of its jumps): go BOLDER from there, and search only if that cannot be mended.
-            # From four chunks up, every other chunk is enough to tell it.
+            # one pass at the guess tells the scale that holds the bound, from a high quantile of
+            # its errors (`HOLD_QUANTILE`): go BOLDER from there, and search only if that cannot
+            # be mended. From four chunks up, every other chunk is enough to tell it.
             scale = SCALE_GUESS * bound
             probe = starts[::2] if starts.size >= 4 else starts
             rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
             part = quantize_rows(rs, ts, rows, np.searchsorted(rows, probe))
             _check_range(part, settings)
-            worst = float(points_worst(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
-                                       part.jm_world_positions, points, by_joint).max())
+            q = _hold_quantile(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations, part.jm_world_positions,
+                               points, by_joint)
             stats["passes"] += 1
-            stats["trace"] = [(SCALE_GUESS, worst / bound)]
-            if not 0.92 * bound <= worst <= bound:
-                scale *= 0.975 * bound / max(worst, 1e-30)
+            stats["trace"] = [(SCALE_GUESS, q / bound)]
+            scale *= HOLD_AT * bound / max(q, 1e-30)
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-            bolder = _bolder(sk, world4, rs * BOLDER, ts, lattice_with, bound, points, starts, stats)
-            if bolder is not None:
-                lat, err = bolder
-                stats["scale"] = scale * BOLDER
+            for factor in BOLDER_STEPS:  # a step less bold where the boldest cannot be mended
+                bolder = _bolder(sk, world4, rs * factor, ts, lattice_with, bound, points, starts, stats)
+                if bolder is not None:
+                    lat, err = bolder
+                    stats["scale"] = scale * factor
+                    stats["bolder"] = factor
+                    break
             else:
                 lat, err = _search_scale(lattice_for, error_of, bound, stats)
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
@@ -383,6 +385,22 @@ def _check_range(lat: Quantized, settings: EncoderSettings):
 
 # The step scale that lands on the bound is 0.49-0.62 of it on every dev clip measured: start there.
 SCALE_GUESS = 0.55
+# The scale that holds the bound, told from one pass: the one that puts this quantile of the
+# bone-frame errors at HOLD_AT of the bound. The maximum itself jumps by +-8 % with any change
+# of the rounding (a clip turned by 0.001 degree), and the file's size with it; a high quantile
+# moves by 1-2 %. On the 105 HDM05 and Bandai dev clips at 0.1 mm, HOLD_AT from 0.74 to 0.86
+# gave totals within 0.8 % of each other, 0.80 the smallest.
+HOLD_QUANTILE = 0.99
+HOLD_AT = 0.80
+
+
+def _hold_quantile(wra, wpa, wrb, wpb, points, joints) -> float:
+    """The ``HOLD_QUANTILE`` quantile of the bone-frame errors (`metrics.points_worst`, which
+    computes it exactly)."""
+    n = int(np.prod(wra.shape[:-1]))
+    top = max(1, int(round((1.0 - HOLD_QUANTILE) * n)))
+    err = points_worst(wra, wpa, wrb, wpb, points, joints, top=top).ravel()
+    return float(np.partition(err, n - top)[n - top])
 
 
 def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int = 3):
@@ -426,6 +444,7 @@ def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int =
 # bytes, 1.2 -> 3.6 %, 1.3 -> 4.9 %, 1.45 -> 4.8 % (6 clips could not be mended), 1.6 -> 1.6 %.
 # Taken from one pass's estimate of that scale, not a search, it saves the search's passes.
 BOLDER = 1.3
+BOLDER_STEPS = (BOLDER, 1.15, 1.0)  # in turn, where the bolder cannot be mended
 BOLDER_HIGH = (1.45, 1.3, 1.15)  # on the per-joint steps `_grow_steps` found
 
 
@@ -519,18 +538,27 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
     if wanted is None:
         # the encoder's choice: rank keyframe densities by the size their streams compress to
         # (evenly spaced keys stand in for the method's, which are placed once, at the winner)
-        best = None
+        best = every = None
         for spacing in (1, 2, 3, 4, 6, 8, 12, 16):
             count = max(2, int(round((frames - 1) / spacing)) + 1)
             keys = _with_ends(np.round(np.linspace(0, frames - 1, min(count, frames))).astype(np.int64), starts, ends)
             size = size_of(Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True))
+            every = every or (size, keys)
             if best is None or size < best[0]:
                 best = (size, count)
             else:
                 break  # sizes rise steadily past the best density
             if count >= frames and spacing > 1:
                 break
-        wanted = best[1]
+        if best[1] >= frames:
+            return every[1]
+        # the method's keys at that density against every frame a key, by their own sizes: near
+        # a tie of the stand-ins the method's keys can be far larger (CMU 131_01 at 0.1 mm: 16 %),
+        # and which stand-in wins flips with as little as the performer's heading
+        keys = _with_ends(_select(clip, best[1], settings.method), starts, ends)
+        if size_of(Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)) < every[0]:
+            return keys
+        return every[1]
     return _with_ends(_select(clip, wanted, settings.method), starts, ends)
 
 

@@ -235,10 +235,11 @@ def point_errors(wra, wpa, wrb, wpb, points: JointPoints, joints) -> np.ndarray:
     return err
 
 
-def points_worst(wra, wpa, wrb, wpb, points: JointPoints, joints) -> np.ndarray:
-    """Like `point_errors` (all four arrays of one shape), but exact only where a bone-frame could be the worst:
-    elsewhere it holds a cheap upper bound that is below the true maximum. ``max`` and
-    ``argmax`` of the result are exact; the encoder's bound check needs nothing else.
+def points_worst(wra, wpa, wrb, wpb, points: JointPoints, joints, top: int = 1) -> np.ndarray:
+    """Like `point_errors` (all four arrays of one shape), but exact only where a bone-frame
+    could be among the ``top`` worst: elsewhere it holds a cheap upper bound that is at most the
+    ``top``-th largest value. ``max`` and ``argmax`` of the result are exact (and the ``top``
+    largest values); the encoder's bound check needs nothing else.
 
     The bound: a point at distance r from the joint moves by at most
     ``|ΔR v| + |Δp| <= 2 r sin(θ/2) + |Δp|``, with θ the angle between the two rotations,
@@ -251,13 +252,19 @@ def points_worst(wra, wpa, wrb, wpb, points: JointPoints, joints) -> np.ndarray:
     out = upper.copy()
     done = np.zeros(upper.shape, dtype=bool)
     level = 0.5 * float(upper.max())
-    while True:  # exact where the bound reaches the level; then everything above the exact max
+    while True:  # exact where the bound reaches the level; then everything above the exact top-th
         todo = (upper >= level) & ~done
         if todo.any():
             idx = np.nonzero(todo)
             out[idx] = point_errors(wra[idx], wpa[idx], wrb[idx], wpb[idx], points, jb[idx])
             done[idx] = True
-        exact_max = float(out[done].max()) if done.any() else 0.0
-        if not ((upper > exact_max) & ~done).any():
+        exact = out[done]
+        if exact.size == out.size:
             return out
-        level = exact_max
+        if exact.size < top:  # fewer than top known exactly: lower the level
+            level *= 0.5
+            continue
+        kth = float(exact.max()) if top == 1 else float(np.partition(exact, exact.size - top)[exact.size - top])
+        if not ((upper > kth) & ~done).any():
+            return out
+        level = kth

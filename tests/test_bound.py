@@ -5,6 +5,7 @@ beyond the shell."""
 import numpy as np
 import pytest
 
+from mocodec.codec import quat
 from mocodec.codec.clip import Clip
 from mocodec.codec.decoder import ClipDecoder
 from mocodec.codec.encoder import EncoderSettings, encode
@@ -66,3 +67,30 @@ def test_a_long_end_site_is_held_to_the_bound(data_dir):
         _, back = decoded(clip, EncoderSettings(max_error_mm=bound))
         err = bound_errors(clip, back)
         assert err.position_mm.max() <= bound and err.shell_mm.max() <= bound, err.worst()
+
+
+def turned(clip, degrees):
+    """The clip with its performer turned about the vertical (Y: up in BVH and in these ASFs):
+    the root's local rotation pre-multiplied, its translation rotated."""
+    q = np.array([0.0, np.sin(np.radians(degrees) / 2), 0.0, np.cos(np.radians(degrees) / 2)])
+    roots = np.nonzero(clip.skeleton.parents < 0)[0]
+    rot, tr = clip.rotations.copy(), clip.translations.copy()
+    q = np.broadcast_to(q, rot[:, roots].shape)
+    rot[:, roots] = quat.mul(q, rot[:, roots])
+    tr[:, roots] = quat.rotate(q, tr[:, roots])
+    return clip.with_motion(rot, tr)
+
+
+@pytest.mark.parametrize("path", ["cmu_bvh/131_01.bvh", "cmu_bvh/scaled_131_03.bvh", "hdm05/amc/HDM_bd_depositFloorR_001_120.amc",
+                                  "bandai_namco/dataset-1_walk_normal_001.bvh"])
+def test_size_does_not_depend_on_the_heading(data_dir, path):
+    """Turning the performer changes every rounding of the lattice; the file stays within 1 %
+    (it was up to 16 % larger: CMU 131_01 at 90 and 180 degrees, where a near tie of keyframe
+    densities flipped)."""
+    clip = load_clip(data_dir / path)
+    lowest = world_points(clip.skeleton, clip.rotations, clip.translations).min(axis=1)  # (T, 3)
+    assert np.argmin(lowest.std(axis=0)) == 1  # Y is up: the feet stay on the floor
+    base = encode(clip).size
+    for degrees in (90, 180, 137):
+        size = encode(turned(clip, degrees)).size
+        assert abs(size / base - 1) <= 0.01, f"{degrees} degrees: {size:,} bytes against {base:,}"
