@@ -79,10 +79,14 @@ def test_keyframes_only_refines_where_the_selector_alone_fails(data_dir, tmp_pat
 
 
 def test_at_loose_bounds_the_encoder_keeps_keyframes_only_when_smaller(data_dir, tmp_path):
-    clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")
+    squat = load_clip(data_dir / "hdm05/amc/HDM_bd_squat1Reps_001_120.amc")  # keyframes only win here
+    auto = encode(squat, EncoderSettings(max_error_mm=10.0))
+    keys_only = encode(squat, EncoderSettings(max_error_mm=10.0, residuals=False))
+    assert auto.meta["residuals"] is False and auto.size == keys_only.size
+    clip = load_clip(data_dir / "bandai_namco/dataset-1_walk_normal_001.bvh")  # residuals win here
     auto = encode(clip, EncoderSettings(max_error_mm=10.0))
     keys_only = encode(clip, EncoderSettings(max_error_mm=10.0, residuals=False))
-    assert auto.meta["residuals"] is False and auto.size == keys_only.size
+    assert auto.meta["residuals"] is True and auto.size < keys_only.size
     back, _ = roundtrip(clip, EncoderSettings(max_error_mm=10.0), tmp_path)
     assert shell_mm(clip, back).max() <= 10.0
     assert encode(clip, EncoderSettings()).meta["residuals"] is True  # 0.1 mm: not even tried

@@ -19,6 +19,7 @@ def test_rows_on_a_real_clip(data_dir):
     for r in rows:
         assert set(report.COLUMNS) <= set(r)
         assert r["shell_max_mm"] <= r["max_error_mm"] and r["shell_over_fraction"] == 0.0
+        assert r["max_mm"] <= r["max_error_mm"]  # every joint's and end site's position too
         assert r["ratio"] == pytest.approx(r["raw7_bytes"] / r["bytes"])
         assert r["raw7_bytes"] == r["frames"] * r["joints"] * 28 and r["raw10_bytes"] == r["frames"] * r["joints"] * 40
         assert 0 < r["xz_bytes"] < r["source_bytes"] and 0 < r["gzip_bytes"] < r["source_bytes"]

@@ -432,8 +432,9 @@ def format_container_info(info: dict) -> str:
 def add_parsers(sub) -> None:
     p = sub.add_parser("encode", help="compress mocap files into a .mch5 file, or add them to a collection, under an error bound",
                        description="Compress BVH or ASF/AMC clips into one .mch5 file, or add them as a new shard to a "
-                                   "collection (--into). Every joint of every frame is guaranteed within the error bound "
-                                   "(ACL's metric: virtual vertices 3 cm along each joint's axes, object space). Clips are "
+                                   "collection (--into). On every frame, the error bound holds on ACL's metric (virtual "
+                                   "vertices 3 cm along each joint's axes, object space) and on the world position of "
+                                   "every joint and end site; 'worst error' is the largest of these. Clips are "
                                    "encoded on every core; the file is the same whatever --jobs. Ctrl-C (or SIGTERM, or "
                                    "a failed input) keeps every finished clip in OUT.partial.mch5, a readable archive of "
                                    "them; the same command with --resume encodes the rest and writes the file an "
@@ -459,7 +460,8 @@ def add_parsers(sub) -> None:
                         "(tcp://HOST:8786, or a scheduler JSON file; needs pip install 'mocodec[cluster]'; the inputs "
                         "and COLLECTION must be on a file system every worker shares; default: this machine)")
     p.add_argument("--max-error", default="0.1mm", metavar="VALUE[mm|cm|m]",
-                   help="the error bound (default: 0.1mm, ACL's 0.01 cm target; a bare number is mm)")
+                   help="the error bound on ACL's shell and on every joint's and end site's world position (default: "
+                        "0.1mm, ACL's 0.01 cm target; a bare number is mm)")
     p.add_argument("--tiers", default=None, metavar="B1,B2,...",
                    help="store each clip as progressive tiers of engine keyframes (format version 3, SPEC.md section "
                         "10), e.g. 10mm,1mm,0.1mm: tier k is tiers 0..k, holds its own bound in an engine that "

@@ -435,7 +435,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("report", help="error against compression ratio, with baselines, for files or folders of clips",
                        description="For every clip and setting: encode, decode and measure size (against raw float32, "
                                    "ACL's basis, the source file, and the source under gzip -9, xz -9 and zstd -19), "
-                                   "error and time. Columns: 'shell max mm' is ACL's metric (virtual vertices 3 cm "
+                                   "error and time. The bound (--max-error) holds on ACL's metric and on the world position of "
+                                   "every joint and end site, every frame. Columns: 'shell max mm' is ACL's metric (virtual vertices 3 cm "
                                    "along each joint's axes, object space; JSON/CSV key shell_max_mm), 'shell over' "
                                    "the share of bone-frames over the bound by it, 'joint+end max mm' and 'rms' the "
                                    "world position error of every joint and end site (max_mm, rms_mm). ACL's figures "
