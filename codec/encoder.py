@@ -20,13 +20,13 @@ from . import quat
 from .clip import Clip
 from .decoder import ClipDecoder, basis_matrix
 from .errors import InvalidParameterError
-from .keyframes import METHODS, select_keyframes
+from .keyframes import METHODS, select_keyframes, uniform
 from .kinematics import forward_kinematics
-from .lattice import Quantized, basis_for, chunk_of_frames, dequantize, quantize, splice
+from .lattice import Quantized, bases_for, chunk_of_frames, dequantize, quantize, splice
 from .layout import FORMAT_VERSION, compress, pack_chunk, pack_meta, uncoded_rotations, uncoded_translations, zstd_level
 from .metrics import ACL_SHELL_MM, JointPoints, matrix_columns, point_errors, points_worst
 from .repair import repair
-from .streams import join, split
+from .streams import join, spline_prediction, split
 
 __all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD",
            "EncodedClip", "encode", "WRITER"]
@@ -131,19 +131,19 @@ def levers(skeleton, shell: float) -> np.ndarray:
 
 
 def chart_bases(rotations: np.ndarray, rot_joints: np.ndarray):
-    """Per coded joint, the chart basis (`lattice.basis_for`), as matrices ``(R, 3, 3)`` and as
+    """Per coded joint, the chart basis (`lattice.bases_for`), as matrices ``(R, 3, 3)`` and as
     the float32 quaternions the file stores ``{index in rot_joints: (4,)}``; the matrices are
     made from the stored quaternions, so encoder and decoder use the same."""
     mats = np.broadcast_to(np.eye(3), (rot_joints.size, 3, 3)).copy()
-    stored = {}
-    for i, j in enumerate(rot_joints):
-        q = quat.continuous(rotations[:, j], axis=0)
-        b = basis_for(quat.to_mrp(q))
-        if b is None:
-            continue
-        bq = Rotation.from_matrix(b).as_quat().astype(np.float32)
-        stored[i] = bq
-        mats[i] = basis_matrix(bq)
+    q = quat.continuous(rotations[:, rot_joints], axis=0)
+    found, vectors = bases_for(np.swapaxes(quat.to_mrp(q), 0, 1))
+    idx = np.nonzero(found)[0]
+    if idx.size == 0:
+        return mats, {}
+    bq = Rotation.from_matrix(vectors[idx]).as_quat().astype(np.float32)
+    stored = {int(i): bq[k] for k, i in enumerate(idx)}
+    for k, i in enumerate(idx):
+        mats[i] = basis_matrix(bq[k])
     return mats, stored
 
 
@@ -304,6 +304,103 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
         r, t = rebuild(lat, keys, starts, frames, residuals, const_rot, const_tr)
         return _measure(sk, world, r, t, points)
 
+    cached: dict = {}
+
+    # from KEYS_ONLY_FROM_MM up (or when asked) a keyframes-only plan is made too, and the pass
+    # that tells the scale holding the bound is its lattice: every frame, at a share of the bound
+    keys_only = not settings.residuals or (_key_count(settings, frames) is None and settings.max_error_mm >= KEYS_ONLY_FROM_MM
+                                           and frames > 2)
+
+    def hold_scale():
+        """The scale that holds the bound, from one pass (`SCALE_GUESS`, or the keys-only lattice
+        at `KEYS_ONLY_LATTICE` of the bound): the one that puts a high quantile of its errors
+        (`HOLD_QUANTILE`) at `HOLD_AT` of the bound. From four chunks up, every other chunk is
+        enough to tell it, where the pass is not the keys-only lattice."""
+        if "hold" not in cached:
+            if keys_only:
+                scale, rows, probe = KEYS_ONLY_LATTICE * bound, np.arange(frames), starts
+            else:
+                scale, probe = SCALE_GUESS * bound, (starts[::2] if starts.size >= 4 else starts)
+                rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
+            part = quantize_rows(*_steps(scale, lever, rot_joints, tr_joints), None if keys_only else rows,
+                                 probe if keys_only else np.searchsorted(rows, probe))
+            _check_range(part, settings)
+            q, worst = _hold_quantile(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
+                                      part.jm_world_positions, points, by_joint)
+            stats["passes"] += 1
+            stats["trace"] = [(scale / bound, q / bound)]
+            cached["hold"] = scale * HOLD_AT * bound / max(q, 1e-30)
+            if keys_only:
+                cached["keys_lattice"] = (part, worst, scale)
+        return cached["hold"]
+
+    def keys_only_errors(lat, keys, rows):
+        """The worst error of the keys-only decode at each of the frames ``rows`` (sorted),
+        computed for those frames alone: the spline through each chunk's key integers
+        (`streams`), then dequantized and forward kinematics, as `rebuild` and `_measure` do for
+        every frame. Exact where over the bound; elsewhere a bound under it (`points_worst`'s)."""
+        ints = cached.get("ints")
+        if ints is None or cached.get("ints_of") is not lat:
+            ints = np.concatenate([lat.rot_ints.reshape(frames, -1), lat.tr_ints.reshape(frames, -1)], axis=1)
+            cached["ints"], cached["ints_of"] = ints, lat
+        sub = ints[rows]
+        is_key = np.zeros(frames, dtype=bool)
+        is_key[keys] = True
+        c_of = chunk_of[rows]
+        between = ~is_key[rows]
+        for c in np.unique(c_of[between]):
+            sel = np.nonzero(between & (c_of == c))[0]
+            k = keys[(keys >= starts[c]) & (keys <= ends[c])]
+            sub[sel] = spline_prediction(k - starts[c], ints[k], rows[sel] - starts[c])
+        R, P = lat.rot_joints.size, lat.tr_joints.size
+        rot, tr = dequantize(lat.rot_steps, lat.rot_ref, sub[:, : 3 * R].reshape(rows.size, R, 3), lat.tr_steps,
+                             sub[:, 3 * R :].reshape(rows.size, P, 3), None, lat.rot_bases, chunk=c_of)
+        out_r = np.broadcast_to(const_rot, (rows.size,) + const_rot.shape).copy()
+        out_t = np.broadcast_to(const_tr, (rows.size,) + const_tr.shape).copy()
+        out_r[:, lat.rot_joints] = rot
+        out_t[:, lat.tr_joints] = tr
+        wr, wp = forward_kinematics(sk, out_r, out_t)
+        W, P = world[0][rows], world[1][rows]
+        dot = np.abs(np.einsum("...k,...k->...", W, wr))
+        dp = P - wp
+        upper = 2.0 * points.reach * np.sqrt(np.maximum(0.0, 1.0 - dot * dot)) + np.sqrt(np.einsum("...k,...k->...", dp, dp))
+        over = np.nonzero(upper > bound)
+        if over[0].size:
+            upper[over] = point_errors(W[over], P[over], wr[over], wp[over], points, over[1])
+        return upper.max(axis=1)
+
+    def keys_only_search():
+        """Keyframes only: a lattice at `KEYS_ONLY_LATTICE` of the bound (interpolation between
+        keys has the rest of it); then either the requested number of keys from the selector,
+        or evenly spaced keys for 2 % of the frames refined where the keys-only decode breaks
+        the bound (`_refine_keys`)."""
+        hold_scale()
+        lat, worst, scale = cached["keys_lattice"]
+        while worst > bound:  # every frame a key must hold the bound, or the refinement could not end
+            scale *= 0.7
+            lat = lattice_for(scale)
+            worst = float(check(lat, None, True).max())
+            stats["passes"] += 1
+        wanted = _key_count(settings, frames)
+        if wanted is not None:
+            keys = _with_ends(_select(clip, wanted, settings.method), starts, ends)
+            err = check(lat, keys, False)
+            if float(err.max()) > bound:
+                t, j = np.unravel_index(int(np.argmax(err)), err.shape)
+                raise InvalidParameterError(
+                    f"clip {clip.name!r}: {keys.size} keyframes without residuals cannot meet the bound of "
+                    f"{settings.max_error_mm:g} mm (worst {float(err[t, j]) * mm:.3g} mm at joint "
+                    f"{sk.names[j]!r}, frame {t}); leave out --keyframes/--keyframe-ratio to let the encoder "
+                    f"place as many as the bound needs, loosen --max-error, or keep the residuals")
+            return lat, keys, err
+        seed = _with_ends(uniform(frames, max(2, int(KEYS_ONLY_SEED * frames))), starts, ends)
+        keys = _refine_keys(seed, lambda keys, rows: keys_only_errors(lat, keys, rows), frames, bound, stats)
+        err = check(lat, keys, False)  # every frame, through the decoder's own code
+        while float(err.max()) > bound:  # never seen: the frames' own errors are the same numbers
+            keys = np.union1d(keys, np.nonzero(err.max(axis=1) > bound)[0])
+            err = check(lat, keys, False)
+        return lat, keys, err
+
     stats: dict = {"passes": 0}
     residuals = settings.residuals
     if residuals:
@@ -319,20 +416,8 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
                     break
             lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, points, starts, stats)
         else:
-            # one pass at the guess tells the scale that holds the bound, from a high quantile of
-            # its errors (`HOLD_QUANTILE`): go BOLDER from there, and search only if that cannot
-            # be mended. From four chunks up, every other chunk is enough to tell it.
-            scale = SCALE_GUESS * bound
-            probe = starts[::2] if starts.size >= 4 else starts
-            rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
-            rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-            part = quantize_rows(rs, ts, rows, np.searchsorted(rows, probe))
-            _check_range(part, settings)
-            q = _hold_quantile(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations, part.jm_world_positions,
-                               points, by_joint)
-            stats["passes"] += 1
-            stats["trace"] = [(SCALE_GUESS, q / bound)]
-            scale *= HOLD_AT * bound / max(q, 1e-30)
+            # from the scale that holds the bound go BOLDER, and search only if that cannot be mended
+            scale = hold_scale()
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
             for factor in BOLDER_STEPS:  # a step less bold where the boldest cannot be mended
                 bolder = _bolder(sk, world4, rs * factor, ts, lattice_with, bound, points, starts, stats)
@@ -346,12 +431,12 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
         if _key_count(settings, frames) is None and settings.max_error_mm >= KEYS_ONLY_FROM_MM and frames > 2:
             # at looser bounds a keyframes-only plan is often smaller: keep whichever is
-            alt_lat, alt_keys, alt_err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
+            alt_lat, alt_keys, alt_err = keys_only_search()
             if size_of(Plan(alt_lat, alt_keys, starts, const_rot, const_tr, 0.0, 0, 0, False)) < size_of(
                     Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)):
                 lat, keys, err, residuals = alt_lat, alt_keys, alt_err, False
     else:
-        lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
+        lat, keys, err = keys_only_search()
     plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, residuals, stats)
     plan.bases = basis_quats
     # the final check, on the motion rebuilt from the chosen streams exactly as decoded
@@ -394,13 +479,13 @@ HOLD_QUANTILE = 0.99
 HOLD_AT = 0.80
 
 
-def _hold_quantile(wra, wpa, wrb, wpb, points, joints) -> float:
-    """The ``HOLD_QUANTILE`` quantile of the bone-frame errors (`metrics.points_worst`, which
-    computes it exactly)."""
+def _hold_quantile(wra, wpa, wrb, wpb, points, joints) -> tuple[float, float]:
+    """The ``HOLD_QUANTILE`` quantile of the bone-frame errors and their maximum
+    (`metrics.points_worst`, which computes both exactly)."""
     n = int(np.prod(wra.shape[:-1]))
     top = max(1, int(round((1.0 - HOLD_QUANTILE) * n)))
     err = points_worst(wra, wpa, wrb, wpb, points, joints, top=top).ravel()
-    return float(np.partition(err, n - top)[n - top])
+    return float(np.partition(err, n - top)[n - top]), float(err.max())
 
 
 def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int = 3):
@@ -562,63 +647,58 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
     return _with_ends(_select(clip, wanted, settings.method), starts, ends)
 
 
-# Keys-only: the selector seeds this share of the frames, then the encoder inserts keys where the
-# decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.848 and 0.700 of the bytes
+# Keys-only: evenly spaced keys for this share of the frames, then the encoder inserts keys where
+# the decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.848 and 0.700 of the bytes
 # of the fewest selector keys that hold the bound (benchmarks/bench_codec.py keys); seeds from
-# 2 % to 20 % of the frames gave results within 1 % of each other.
+# 2 % to 20 % of the frames, by the selector or evenly spaced, gave results within 1 % of each
+# other, and the selector's (LRI features of every frame) cost 13 % of an encode at 1 mm.
 KEYS_ONLY_SEED = 0.02
-# The share of the bound the key values' lattice takes; interpolation between keys has the rest.
-# On six clips at 1 and 5 mm: 0.2 -> 164,061 and 75,474 bytes, 0.6 -> 131,788 and 63,052, 0.8 ->
-# 129,670 and 64,842: a coarser lattice makes keys cheaper by more than it makes them denser.
-KEYS_ONLY_LATTICE = 0.6
+# The key values' lattice scale, a share of the bound; interpolation between keys has the rest
+# of the bound. It is also the pass that tells the scale holding the bound, so the keyframes-only
+# plan costs no search of its own. Before, a search put the lattice's worst error at 0.6 of the
+# bound (on six clips at 1 and 5 mm: 0.2 -> 164,061 and 75,474 bytes, 0.6 -> 131,788 and 63,052,
+# 0.8 -> 129,670 and 64,842: a coarser lattice makes keys cheaper by more than it makes them
+# denser), which this scale gives on a typical clip.
+KEYS_ONLY_LATTICE = 0.33
 # From this bound up, an encoder allowed residuals also tries a keyframes-only plan and keeps the
 # smaller. On 12 dev clips keys-only was smaller on 0 at 0.1 mm, 6 at 0.3 mm, 9 at 1 mm and all
 # at 10 mm (by 32 % in total there); below, trying would only cost encode time.
 KEYS_ONLY_FROM_MM = 0.25
 
 
-def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats):
-    """Keyframes only: a lattice within 0.6 of the bound; then either the requested number
-    of keys from the selector, or the selector's keys for 2 % of the frames refined where the
-    keys-only decode breaks the bound (`_refine_keys`)."""
-    frames = clip.frame_count
-    lat, _ = _search_scale(lattice_for, lambda lat: check(lat, np.arange(frames), True), KEYS_ONLY_LATTICE * bound, stats)
-    wanted = _key_count(settings, frames)
-    if wanted is not None:
-        keys = _with_ends(_select(clip, wanted, settings.method), starts, ends)
-        err = check(lat, keys, False)
-        if float(err.max()) > bound:
-            t, j = np.unravel_index(int(np.argmax(err)), err.shape)
-            mm = clip.unit.mm
-            raise InvalidParameterError(
-                f"clip {clip.name!r}: {keys.size} keyframes without residuals cannot meet the bound of "
-                f"{settings.max_error_mm:g} mm (worst {float(err[t, j]) * mm:.3g} mm at joint "
-                f"{clip.skeleton.names[j]!r}, frame {t}); leave out --keyframes/--keyframe-ratio to let the encoder "
-                f"place as many as the bound needs, loosen --max-error, or keep the residuals")
-        return lat, keys, err
-    seed = _with_ends(_select(clip, max(2, int(KEYS_ONLY_SEED * frames)), settings.method), starts, ends)
-    keys, err = _refine_keys(lat, seed, check, bound, stats)
-    return lat, keys, err
-
-
-def _refine_keys(lat, keys, check, bound, stats):
+def _refine_keys(keys, frame_errors, frames: int, bound: float, stats: dict) -> np.ndarray:
     """Insert the worst frame of every segment between keys where the keys-only decode breaks
     the bound, until it holds nowhere. Keys decode to their lattice values, within the bound,
     so every round adds a frame to each failing segment and the loop ends (at the latest with
-    every frame a key)."""
+    every frame a key). ``frame_errors(keys, rows)`` gives the worst error of each of the frames
+    ``rows``; after the first round only the frames whose spline a new key changes are measured
+    again (a key moves the tangents of its neighbours: from the key two before it to the key two
+    after)."""
     keys = np.unique(keys)
+    worst = np.zeros(frames)
+    rows = np.setdiff1d(np.arange(frames), keys)
     while True:
-        err = check(lat, keys, False)
+        if rows.size:
+            worst[rows] = frame_errors(keys, rows)
         stats["passes"] += 1
-        worst = err.max(axis=1)  # (T,) worst joint of each frame
         over = np.nonzero(worst > bound)[0]
         if over.size == 0:
-            return keys, err
+            return keys
         seg = np.searchsorted(keys, over, side="right") - 1
         order = np.lexsort((-worst[over], seg))  # by segment, worst first
         first = np.ones(order.size, dtype=bool)
         first[1:] = seg[order][1:] != seg[order][:-1]
-        keys = np.union1d(keys, over[order][first])
+        new = over[order][first]
+        keys = np.union1d(keys, new)
+        worst[new] = 0.0  # a key decodes to its lattice value, within the bound
+        pos = np.searchsorted(keys, new)
+        lo, hi = keys[np.maximum(pos - 2, 0)], keys[np.minimum(pos + 2, keys.size - 1)]
+        mark = np.zeros(frames + 1, dtype=np.int64)
+        np.add.at(mark, lo + 1, 1)
+        np.add.at(mark, hi, -1)
+        changed = np.cumsum(mark[:frames]) > 0
+        changed[keys] = False
+        rows = np.nonzero(changed)[0]
 
 
 def _entropy_bytes(plan: Plan) -> float:

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import quat
 
-__all__ = ["Quantized", "quantize", "splice", "dequantize", "chunk_of_frames"]
+__all__ = ["Quantized", "quantize", "splice", "dequantize", "chunk_of_frames", "bases_for"]
 
 
 class Quantized:
@@ -77,31 +77,124 @@ def _identity_bases(n: int) -> np.ndarray:
     return np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
 
 
-def basis_for(mrp: np.ndarray) -> np.ndarray | None:
-    """A chart basis for one joint's MRP vectors ``(T, 3)``: the principal axes when the motion
-    is about one axis (the second principal variance under 1 % of the first), else None.
+def bases_for(mrp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chart bases for joints' MRP vectors ``(n, T, 3)``: ``(found (n,), bases (n, 3, 3))``, a
+    joint's principal axes where its motion is about one axis (the second principal variance
+    under 1 % of the first), as right-handed columns.
 
     A one-axis joint (a knee, an elbow, ASF bones with one dof) then has one busy lattice
     column instead of two or three correlated ones.
     """
-    centred = mrp - mrp.mean(axis=0)
-    values, vectors = np.linalg.eigh(centred.T @ centred)
-    values, vectors = values[::-1], vectors[:, ::-1]
-    if values[0] <= 0 or values[1] > 0.01 * values[0]:
-        return None
-    if np.linalg.det(vectors) < 0:
-        vectors[:, 2] *= -1.0
-    return vectors
+    centred = mrp - mrp.mean(axis=1, keepdims=True)
+    values, vectors = np.linalg.eigh(np.matmul(np.swapaxes(centred, 1, 2), centred))
+    values, vectors = values[:, ::-1], vectors[:, :, ::-1].copy()
+    found = (values[:, 0] > 0) & (values[:, 1] <= 0.01 * values[:, 0])
+    vectors[np.linalg.det(vectors) < 0, :, 2] *= -1.0
+    return found, vectors
 
 
-def _chart(B: np.ndarray):
-    """Maps to and from chart coordinates for joint-major ``(n, T, 3)`` vectors and bases
-    ``(n, 3, 3)``; the identity costs nothing (most joints have no basis)."""
-    if np.array_equal(B, np.broadcast_to(np.eye(3), B.shape)):
-        same = lambda v: v  # noqa: E731
-        return same, same
-    Bt = np.ascontiguousarray(np.swapaxes(B, 1, 2))
-    return (lambda p: np.matmul(p, B)), (lambda c: np.matmul(c, Bt))
+def _to_chart(p: np.ndarray, Bt: np.ndarray, has: np.ndarray) -> np.ndarray:
+    """Chart coordinates ``c = B^T p`` of component-major vectors ``(n, 3, T)``, for the joints
+    ``has`` that have a basis (the others are the identity: left as they are)."""
+    if not has.any():
+        return p
+    out = p.copy()
+    out[has] = np.matmul(Bt[has], p[has])
+    return out
+
+
+def _from_chart(c: np.ndarray, B: np.ndarray, has: np.ndarray) -> np.ndarray:
+    """``p = B c``, the inverse of `_to_chart`."""
+    if not has.any():
+        return c
+    out = c.copy()
+    out[has] = np.matmul(B[has], c[has])
+    return out
+
+
+# Quaternion arithmetic on component-major arrays ``(n, 4, T)``: each component is a contiguous
+# row, where `quat` works on ``(..., 4)``. For the few frames a repair re-quantizes, numpy's cost
+# per call is what counts, and a strided component costs several times a contiguous one.
+def _mul(a, b):
+    """Hamilton product ``a * b`` of ``(n, 4, T)`` arrays (`quat.mul`'s formulas, in its order)."""
+    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    o = out[:, 0]
+    np.multiply(aw, bx, out=o); o += ax * bw; o += ay * bz; o -= az * by
+    o = out[:, 1]
+    np.multiply(aw, by, out=o); o -= ax * bz; o += ay * bw; o += az * bx
+    o = out[:, 2]
+    np.multiply(aw, bz, out=o); o += ax * by; o -= ay * bx; o += az * bw
+    o = out[:, 3]
+    np.multiply(aw, bw, out=o); o -= ax * bx; o -= ay * by; o -= az * bz
+    return out
+
+
+def _mul_conj(a, b):
+    """``conj(a) * b`` of ``(n, 4, T)`` arrays."""
+    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    o = out[:, 0]
+    np.multiply(aw, bx, out=o); o -= ax * bw; o -= ay * bz; o += az * by
+    o = out[:, 1]
+    np.multiply(aw, by, out=o); o += ax * bz; o -= ay * bw; o -= az * bx
+    o = out[:, 2]
+    np.multiply(aw, bz, out=o); o -= ax * by; o += ay * bx; o -= az * bw
+    o = out[:, 3]
+    np.multiply(aw, bw, out=o); o += ax * bx; o += ay * by; o += az * bz
+    return out
+
+
+def _rotate(q, v, inverse: bool = False):
+    """Vectors ``v (n, 3, T)`` rotated by ``q (n, 4, T)`` (by its inverse with ``inverse``),
+    `quat.rotate`'s formulas."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    if inverse:
+        x, y, z = -x, -y, -z
+    vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty(np.broadcast_shapes(q[:, :3].shape, v.shape))
+    out[:, 0] = vx + w * tx + (y * tz - z * ty)
+    out[:, 1] = vy + w * ty + (z * tx - x * tz)
+    out[:, 2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def _to_mrp(q):
+    return q[:, :3] / (1.0 + q[:, 3:4])
+
+
+def _from_mrp(p):
+    sq = p[:, 0] * p[:, 0]
+    sq += p[:, 1] * p[:, 1]
+    sq += p[:, 2] * p[:, 2]
+    inv = 1.0 / (1.0 + sq)
+    out = np.empty((p.shape[0], 4) + p.shape[2:])
+    np.multiply(p, (2.0 * inv)[:, None], out=out[:, :3])
+    np.multiply(1.0 - sq, inv, out=out[:, 3])
+    return out
+
+
+def _continuous(q):
+    """Signs of ``(n, 4, T)`` flipped along T so that consecutive quaternions have a
+    non-negative dot (`quat.continuous`)."""
+    if q.shape[2] < 2:
+        return q
+    a, b = q[:, :, 1:], q[:, :, :-1]
+    dots = a[:, 0] * b[:, 0]
+    dots += a[:, 1] * b[:, 1]
+    dots += a[:, 2] * b[:, 2]
+    dots += a[:, 3] * b[:, 3]
+    neg = dots < 0.0
+    if not neg.any():
+        return q
+    sign = np.ones(q.shape[::2])
+    sign[:, 1:][np.cumsum(neg, axis=1) % 2 == 1] = -1.0
+    return q * sign[:, None]
 
 
 def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
@@ -112,17 +205,18 @@ def chunk_of_frames(starts: np.ndarray, frames: int) -> np.ndarray:
 
 
 def _chunk_signs(rel: np.ndarray, chunk: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Signs for the rotations relative to their chunk's reference, ``(n, T, 4)`` continuous in
+    """Signs for the rotations relative to their chunk's reference, ``(n, 4, T)`` continuous in
     time: whole chunks flipped so that w >= 0 at their first frame, so the MRP follow the motion
     smoothly. Where a joint turns more than 270 degrees from its reference within a chunk (a
     spin; the MRP of a full turn is infinite) that joint's chunk takes the shorter of q, -q on
     every frame instead (|mrp| <= 1: integers within 1 / step); its integers then jump where it
     crosses 180 degrees, and the decoder restores the sign continuity (`dequantize_joint_major`)."""
-    flip = np.where(rel[:, starts, 3] < 0, -1.0, 1.0)[:, chunk]  # (n, T)
-    w = rel[..., 3] * flip
-    spin = (np.minimum.reduceat(w, starts, axis=1) < _SPIN_W)[:, chunk]  # (n, T)
-    flip = np.where(spin, np.where(rel[..., 3] < 0, -1.0, 1.0), flip)
-    return rel * flip[..., None]
+    w0 = rel[:, 3]  # (n, T)
+    flip = np.where(w0[:, starts] < 0, -1.0, 1.0)[:, chunk]
+    spin = (np.minimum.reduceat(w0 * flip, starts, axis=1) < _SPIN_W)
+    if spin.any():
+        flip = np.where(spin[:, chunk], np.where(w0 < 0, -1.0, 1.0), flip)
+    return rel * flip[:, None]
 
 
 _SPIN_W = float(np.cos(np.radians(135.0)))  # w of a 270-degree turn
@@ -135,8 +229,8 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
     ``force = (frames (k,), rotation columns (k,), integers (k, 3))`` sets those rotation
     integers instead of rounding them; everything below them follows closed loop.
 
-    Works on joint-major copies ``(J, T, ...)``: gathering a level's parents then moves
-    contiguous blocks (as in `kinematics.forward_kinematics`).
+    Works on joint-major, component-major copies ``(J, 4, T)``: gathering a level's parents then
+    moves contiguous blocks, and every component is a contiguous row.
     """
     frames, count = rotations.shape[:2]
     chunk = chunk_of_frames(chunk_starts, frames)
@@ -144,11 +238,11 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
     rot_pos[rot_joints] = np.arange(rot_joints.size)
     tr_pos = np.full(count, -1)
     tr_pos[tr_joints] = np.arange(tr_joints.size)
-    W = np.ascontiguousarray(np.swapaxes(world_rot, 0, 1))
-    Pw = np.ascontiguousarray(np.swapaxes(world_pos, 0, 1))
+    W = np.ascontiguousarray(np.transpose(world_rot, (1, 2, 0)))
+    Pw = np.ascontiguousarray(np.transpose(world_pos, (1, 2, 0)))
     # tracks that are not coded decode to their first frame's value on every frame
-    dec_rot = np.repeat(np.asarray(rotations[0], dtype=np.float64)[:, None], frames, axis=1)
-    dec_tr = np.repeat(np.asarray(translations[0], dtype=np.float64)[:, None], frames, axis=1)
+    dec_rot = np.repeat(np.asarray(rotations[0], dtype=np.float64)[:, :, None], frames, axis=2)
+    dec_tr = np.repeat(np.asarray(translations[0], dtype=np.float64)[:, :, None], frames, axis=2)
     wr = np.empty_like(dec_rot)
     wp = np.empty_like(dec_tr)
     rot_ref = np.zeros((rot_joints.size, chunk_starts.size, 3), dtype=np.int64)
@@ -156,38 +250,33 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
     tr_ints = np.zeros((tr_joints.size, frames, 3), dtype=np.int64)
     parents = skeleton.parents
     bases = _identity_bases(rot_joints.size) if rot_bases is None else rot_bases
+    has_basis = ~np.all(bases == np.eye(3), axis=(1, 2))
+    bases_t = np.ascontiguousarray(np.swapaxes(bases, 1, 2))
     for level in skeleton.levels:
         par = parents[level]
         root = par[0] < 0
         coded = level[rot_pos[level] >= 0]
         if coded.size:
             cols = rot_pos[coded]
-            if root:
-                target = W[coded]
-            else:
-                target = quat.mul(quat.conj(wr[parents[coded]]), W[coded])
-            target = quat.continuous(target, axis=1)
+            target = W[coded] if root else _mul_conj(wr[parents[coded]], W[coded])
+            target = _continuous(target)
             steps = rot_steps[cols][:, None, None]
-            B = bases[cols]  # (n, 3, 3): chart coordinates c = B^T p, p = B c
-            to_chart, from_chart = _chart(B)
-            first = target[:, chunk_starts]
-            first = np.where(first[..., 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
-            a = np.round(to_chart(quat.to_mrp(first)) / steps)  # (n, C, 3)
-            ref = quat.from_mrp(from_chart(a * steps))[:, chunk]  # (n, T, 4)
-            rel = _chunk_signs(quat.mul(quat.conj(ref), target), chunk, chunk_starts)
-            n = np.round(to_chart(quat.to_mrp(rel)) / steps)
+            B, Bt, has = bases[cols], bases_t[cols], has_basis[cols]  # chart coordinates c = B^T p, p = B c
+            first = target[:, :, chunk_starts]
+            first = np.where(first[:, 3:] < 0, -first, first)  # the shorter of q, -q: |mrp| <= 1
+            a = np.round(_to_chart(_to_mrp(first), Bt, has) / steps)  # (n, 3, C)
+            ref = _from_mrp(_from_chart(a * steps, B, has))[:, :, chunk]  # (n, 4, T)
+            rel = _chunk_signs(_mul_conj(ref, target), chunk, chunk_starts)
+            n = np.round(_to_chart(_to_mrp(rel), Bt, has) / steps)  # (n, 3, T)
             if force is not None:
                 here = np.isin(force[1], cols)
                 if here.any():
-                    n[np.searchsorted(cols, force[1][here]), force[0][here]] = force[2][here]  # cols increase
-            rot_ref[cols] = a
-            rot_ints[cols] = n
-            dec_rot[coded] = quat.mul(ref, quat.from_mrp(from_chart(n * steps)))
+                    n[np.searchsorted(cols, force[1][here]), :, force[0][here]] = force[2][here]  # cols increase
+            rot_ref[cols] = np.swapaxes(a, 1, 2)
+            rot_ints[cols] = np.swapaxes(n, 1, 2)
+            dec_rot[coded] = _mul(ref, _from_mrp(_from_chart(n * steps, B, has)))
         # world rotations of the whole level, from decoded local ones
-        if root:
-            wr[level] = dec_rot[level]
-        else:
-            wr[level] = quat.mul(wr[par], dec_rot[level])
+        wr[level] = dec_rot[level] if root else _mul(wr[par], dec_rot[level])
         tcoded = level[tr_pos[level] >= 0]
         if tcoded.size:
             cols = tr_pos[tcoded]
@@ -195,17 +284,16 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
                 target = Pw[tcoded]
             else:
                 tp = parents[tcoded]
-                target = quat.rotate(quat.conj(wr[tp]), Pw[tcoded] - wp[tp])
+                target = _rotate(wr[tp], Pw[tcoded] - wp[tp], inverse=True)
             tsteps = tr_steps[cols][:, None, None]
             n = np.round(target / tsteps)
-            tr_ints[cols] = n
+            tr_ints[cols] = np.swapaxes(n, 1, 2)
             dec_tr[tcoded] = n * tsteps
-        if root:
-            wp[level] = dec_tr[level]
-        else:
-            wp[level] = wp[par] + quat.rotate(wr[par], dec_tr[level])
+        wp[level] = dec_tr[level] if root else wp[par] + _rotate(wr[par], dec_tr[level])
+    time_major = lambda x: np.ascontiguousarray(np.swapaxes(x, 1, 2))  # noqa: E731  (J, T, 4)
     return Quantized(rot_joints, rot_steps, tr_joints, tr_steps, bases, rot_ref=rot_ref, rot_ints=rot_ints, tr_ints=tr_ints,
-                     decoded_rotations=dec_rot, decoded_translations=dec_tr, world_rotations=wr, world_positions=wp)
+                     decoded_rotations=time_major(dec_rot), decoded_translations=time_major(dec_tr),
+                     world_rotations=time_major(wr), world_positions=time_major(wp))
 
 
 def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None, continuous: bool = True) -> np.ndarray:
@@ -259,10 +347,11 @@ _CAP = float(np.tan(np.pi / 8) ** 2)
 _NONE = np.zeros(0, dtype=np.int64)
 
 
-def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts, rot_bases=None):
-    """Decoded local rotations ``(T, R, 4)`` and translations ``(T, P, 3)`` of the coded tracks."""
+def dequantize(rot_steps, rot_ref, rot_ints, tr_steps, tr_ints, chunk_starts, rot_bases=None, chunk=None):
+    """Decoded local rotations ``(T, R, 4)`` and translations ``(T, P, 3)`` of the coded tracks
+    (``chunk``: each frame's chunk index, in place of ``chunk_starts``, for frames not in a row)."""
     frames = rot_ints.shape[0]
-    chunk = chunk_of_frames(chunk_starts, frames)
+    chunk = chunk_of_frames(chunk_starts, frames) if chunk is None else chunk
     p_ref = rot_ref * rot_steps[:, None]  # (C, R, 3)
     p = rot_ints * rot_steps[:, None]  # (T, R, 3)
     if rot_bases is not None:

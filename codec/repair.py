@@ -65,6 +65,48 @@ def exact_errors(world, lat: Quantized, points: JointPoints, bound: float, rows=
     return err
 
 
+def _preorder(skeleton):
+    """``(order, pos, size)``: the joints in depth-first preorder, each joint's place in it and
+    its subtree's size, so that the joints below ``a`` are ``order[pos[a] + 1 : pos[a] + size[a]]``."""
+    parents, J = skeleton.parents, skeleton.joint_count
+    size = np.ones(J, dtype=np.int64)
+    for level in reversed(skeleton.levels[1:]):
+        np.add.at(size, parents[level], size[level])
+    pos = np.empty(J, dtype=np.int64)
+    roots = np.nonzero(parents < 0)[0]
+    pos[roots] = np.concatenate([[0], np.cumsum(size[roots])[:-1]])
+    for level in skeleton.levels[1:]:  # a child follows its parent and its elder siblings' subtrees
+        par = parents[level]
+        order = np.lexsort((level, par))  # siblings in index order
+        lv, pv = level[order], par[order]
+        first = np.ones(lv.size, dtype=bool)
+        first[1:] = pv[1:] != pv[:-1]
+        before = np.cumsum(size[lv]) - size[lv]  # sizes of the level's earlier joints...
+        group = np.maximum.accumulate(np.where(first, np.arange(lv.size), 0))
+        pos[lv] = pos[pv] + 1 + before - before[group]  # ...of the same parent
+    order = np.empty(J, dtype=np.int64)
+    order[pos] = np.arange(J)
+    return order, pos, size
+
+
+def _coded_chain(parents, coded, length: int) -> np.ndarray:
+    """``(J, length)``: each joint's nearest coded joints up its chain, itself first, -1 past
+    the root."""
+    J = parents.size
+    out = np.full((J, length), -1, dtype=np.int64)
+    count = np.zeros(J, dtype=np.int64)
+    cur = np.arange(J)
+    while True:
+        live = np.nonzero(cur >= 0)[0]
+        if live.size == 0:
+            return out
+        c = cur[live]
+        take = live[coded[c] & (count[live] < length)]
+        out[take, count[take]] = cur[take]
+        count[take] += 1
+        cur[live] = parents[c]
+
+
 def repair(skeleton, world, lat: Quantized, requantize, bound: float, points: JointPoints, chunk_starts: np.ndarray,
            rounds: int = 4, target: float = 0.97):
     """``(lattice, moved integers, errors (T, J))`` with every bone-frame within ``bound``, or None.
@@ -77,21 +119,17 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, points: Jo
     """
     W, P = world[:2]
     frames, J = W.shape[:2]
-    parents, kids = skeleton.parents, skeleton.children
-    subtree: list[list[int]] = [[] for _ in range(J)]
-    for j in range(J - 1, -1, -1):  # parents come before their children
-        subtree[j] = [j] + [d for c in kids[j] for d in subtree[c]]
-    in_subtree = np.zeros((J, J), dtype=bool)  # [a, d]: d is a or below it
-    for j in range(J):
-        in_subtree[j, subtree[j]] = True
+    parents = skeleton.parents
+    order, pos, size = _preorder(skeleton)
     rot_pos = np.full(J, -1)
     rot_pos[lat.rot_joints] = np.arange(lat.rot_joints.size)
     tr_coded = np.zeros(J, dtype=bool)
     tr_coded[lat.tr_joints] = True
+    chain_of = _coded_chain(parents, rot_pos >= 0, 5)
     chunk = chunk_of_frames(chunk_starts, frames)
     cap = max(50, frames * J // CAP_SHARE)  # more than this and the step is too bold to mend
     forced: dict = {}
-    tried: set = set()  # (frame, joint) moved in an earlier round
+    tried: set = set()  # frame * J + joint, moved in an earlier round
     err = exact_errors(world, lat, points, bound)
     for done in range(rounds + 1):
         is_over = err > bound
@@ -103,72 +141,77 @@ def repair(skeleton, world, lat: Quantized, requantize, bound: float, points: Jo
         wr, wp = lat.jm_world_rotations, lat.jm_world_positions  # joint-major: [joint, frame]
         # every bone-frame over the bound, worst first within its frame, and the coded joints
         # that can move it: itself and its two nearest coded ancestors (wider later: WIDE_UP_TO)
-        order = np.lexsort((-err[over], over[0]))
-        ts, js = over[0][order], over[1][order]
+        by = np.lexsort((-err[over], over[0]))
+        ts, js = over[0][by], over[1][by]
         wide = done > 0 and over[0].size <= WIDE_UP_TO
         moves, chain, aim = (_WIDE_MOVES, 5, WIDE_TARGET) if wide else (_MOVES, 3, target)
-        cands = []  # (frame, joint to move, which bone-frame over)
-        for v, (t, j) in enumerate(zip(ts, js)):
-            a, n = int(j), 0
-            while a >= 0 and n < chain:
-                if rot_pos[a] >= 0:
-                    if not (wide and (int(t), a) in tried):  # a move that did not mend, not again
-                        cands.append((t, a, v))
-                    n += 1
-                a = parents[a]
-        cand_t, cand_a, cand_v = (np.array(x, dtype=np.int64) for x in zip(*cands)) if cands else (np.zeros(0, np.int64),) * 3
-        cand_j = js[cand_v]
-        best_score = np.full(cand_t.size, np.inf)
-        best_rank = np.full(cand_t.size, np.inf)
-        best_ints = np.zeros((cand_t.size, 3), dtype=np.int64)
-        for a in np.unique(cand_a):  # every candidate move of joint a, all its frames at once
-            rows = np.nonzero(cand_a == a)[0]
-            t = cand_t[rows]
-            col = rot_pos[a]
-            n0 = lat.jm_rot_ints[col, t]  # (n, 3)
-            basis_t = lat.rot_bases[col].T
-            ref = quat.from_mrp((lat.jm_rot_ref[col, chunk[t]] * lat.rot_steps[col]) @ basis_t)
-            local = quat.mul(ref[:, None], quat.from_mrp(((n0[:, None] + moves) * lat.rot_steps[col]) @ basis_t))
-            Ra = quat.mul(wr[parents[a], t][:, None], local) if parents[a] >= 0 else local  # (n, moves, 4)
-            score = point_errors(W[t, a][:, None], P[t, a][:, None], Ra, wp[a, t][:, None], points, a)
-            score[is_over[t, a] & (cand_j[rows] != a)] = 0.0  # another bone-frame's own move mends it
-            turn = quat.mul(Ra, quat.conj(wr[a, t])[:, None])
-            for c in kids[a]:
-                sub = subtree[c]
-                if tr_coded[c]:
-                    shift = np.zeros((1, 1, 1, 3))
-                else:
-                    v = wp[c, t] - wp[a, t]  # (n, 3)
-                    shift = (quat.rotate(turn, v[:, None]) - v[:, None])[:, :, None]  # (n, moves, 1, 3)
-                e = point_errors(W[t][:, sub][:, None], P[t][:, sub][:, None], np.swapaxes(wr[sub][:, t], 0, 1)[:, None],
-                                 np.swapaxes(wp[sub][:, t], 0, 1)[:, None] + shift, points, np.asarray(sub))  # (n, moves, |sub|)
-                others = is_over[t][:, sub] & (np.asarray(sub)[None] != cand_j[rows][:, None])  # left to their own moves
-                score = np.maximum(score, np.where(others[:, None], 0.0, e).max(axis=2))
-            # among the moves that surely mend, the fewest integer steps, then the lowest estimate;
-            # else the lowest estimate
-            rank = np.where(score <= FEW_STEPS_WITHIN * aim * bound, np.abs(moves).sum(axis=1) + 0.5 * score / (aim * bound),
-                            1e3 + score / bound)
-            k = np.argmin(rank, axis=1)
-            best_score[rows] = score[np.arange(rows.size), k]
-            best_rank[rows] = rank[np.arange(rows.size), k]
-            best_ints[rows] = n0 + moves[k]
+        cand_a = chain_of[js, :chain].ravel()
+        cand_v = np.repeat(np.arange(ts.size), chain)
+        keep = cand_a >= 0
+        if wide and tried:  # a move that did not mend, not again
+            keep &= ~np.isin(ts[cand_v] * J + cand_a, np.fromiter(tried, dtype=np.int64))
+        cand_a, cand_v = cand_a[keep], cand_v[keep]
+        cand_t, cand_j = ts[cand_v], js[cand_v]
+        # every candidate's every move at once: the moved joint's own points...
+        col = rot_pos[cand_a]
+        step = lat.rot_steps[col]
+        B = lat.rot_bases[col]
+        ref = quat.from_mrp(np.einsum("nij,nj->ni", B, lat.jm_rot_ref[col, chunk[cand_t]] * step[:, None]))
+        n0 = lat.jm_rot_ints[col, cand_t]  # (n, 3)
+        local = quat.mul(ref[:, None], quat.from_mrp(np.einsum("nij,nmj->nmi", B, (n0[:, None] + moves) * step[:, None, None])))
+        Ra = local  # (n, moves, 4) world rotation of the moved joint
+        up = np.nonzero(parents[cand_a] >= 0)[0]
+        Ra[up] = quat.mul(wr[parents[cand_a[up]], cand_t[up]][:, None], local[up])
+        score = point_errors(W[cand_t, cand_a][:, None], P[cand_t, cand_a][:, None], Ra, wp[cand_a, cand_t][:, None], points,
+                             cand_a[:, None])
+        score[is_over[cand_t, cand_a] & (cand_j != cand_a)] = 0.0  # another bone-frame's own move mends it
+        # ...and the joints below it, each subtree of a child shifted rigidly by turn v - v
+        below = size[cand_a] - 1
+        if below.sum():
+            pair = np.repeat(np.arange(cand_a.size), below)
+            first = np.cumsum(below) - below
+            d = order[pos[cand_a][pair] + 1 + np.arange(pair.size) - first[pair]]
+            via = d.copy()  # the child of the moved joint on the way down to d
+            a_of = cand_a[pair]
+            climb = np.nonzero(parents[via] != a_of)[0]
+            while climb.size:
+                via[climb] = parents[via[climb]]
+                climb = climb[parents[via[climb]] != a_of[climb]]
+            t = cand_t[pair]
+            v = wp[via, t] - wp[a_of, t]  # (pairs, 3)
+            turn = quat.mul(Ra[pair], quat.conj(wr[a_of, t])[:, None])  # (pairs, moves, 4)
+            shift = quat.rotate(turn, v[:, None]) - v[:, None]
+            shift[tr_coded[via]] = 0.0  # a coded translation puts the child back in its place
+            e = point_errors(W[t, d][:, None], P[t, d][:, None], wr[d, t][:, None], wp[d, t][:, None] + shift, points, d[:, None])
+            e[is_over[t, d] & (d != cand_j[pair])] = 0.0  # left to their own moves
+            groups = np.nonzero(below)[0]
+            score[groups] = np.maximum(score[groups], np.maximum.reduceat(e, first[groups], axis=0))
+        # among the moves that surely mend, the fewest integer steps, then the lowest estimate;
+        # else the lowest estimate
+        rank = np.where(score <= FEW_STEPS_WITHIN * aim * bound, np.abs(moves).sum(axis=1) + 0.5 * score / (aim * bound),
+                        1e3 + score / bound)
+        k = np.argmin(rank, axis=1)
+        rows = np.arange(cand_a.size)
+        best_score, best_rank, best_ints = score[rows, k], rank[rows, k], n0 + moves[k]
         # per bone-frame, the best move of its chain that mends it, if its subtree is apart from
         # the moves taken at the same frame (moves in disjoint subtrees do not interact)
         moved, taken = False, {}
+        bounds_v = np.searchsorted(cand_v, np.arange(ts.size + 1))
+        lo_, hi_ = pos, pos + size
         for v in range(ts.size):
             t, j = int(ts[v]), int(js[v])
             here = taken.setdefault(t, [])
-            if any(in_subtree[m, j] for m in here):
+            if any(lo_[m] <= pos[j] < hi_[m] for m in here):
                 continue  # a move above it changes it: measured again next round
-            rows = [r for r in np.nonzero(cand_v == v)[0]
-                    if not any(in_subtree[m, cand_a[r]] or in_subtree[cand_a[r], m] for m in here)]
-            if not rows:
+            rs = [r for r in range(bounds_v[v], bounds_v[v + 1])
+                  if not any(lo_[m] <= pos[cand_a[r]] < hi_[m] or lo_[cand_a[r]] <= pos[m] < hi_[cand_a[r]] for m in here)]
+            if not rs:
                 continue
-            r = rows[int(np.argmin(best_rank[rows]))]
+            r = rs[int(np.argmin(best_rank[rs]))]
             if best_score[r] <= aim * bound:
                 a = int(cand_a[r])
                 forced[(t, int(rot_pos[a]))] = best_ints[r]
-                tried.add((t, a))
+                tried.add(t * J + a)
                 here.append(a)
                 moved = True
         if not moved:
