@@ -20,7 +20,6 @@ column order beats frame order by 6-20 %; second differences beat first differen
 
 from __future__ import annotations
 
-import copy
 import json
 import struct
 import threading
@@ -171,7 +170,8 @@ _ARRAY_DTYPE = {"rotation_steps": "<f4", "translation_steps": "<f4", "basis_quat
 
 def pack_meta(meta: dict) -> bytes:
     """Metadata frame: u32 JSON length, JSON, then the arrays stored in binary, in BINARY_ARRAYS order."""
-    meta = copy.deepcopy(meta)
+    # only the top level and its sub-dicts get new values: copying them leaves the caller's meta as it was
+    meta = {k: dict(v) if isinstance(v, dict) else v for k, v in meta.items()}
     blobs = []
     for outer, key in BINARY_ARRAYS:
         holder = meta.get(outer, {}) if outer else meta
