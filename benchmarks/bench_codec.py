@@ -191,7 +191,7 @@ def keys_only():
              + sorted((DATA / "cmu_asfamc/usc_csci520_starter").glob("*.amc")))
     with ProcessPoolExecutor(2) as pool:
         rows = list(pool.map(_keys_only_pair, [(f, b) for b in (1.0, 5.0) for f in files]))
-    print(f"keyframes only (--no-residuals), {len(files)} clips: the encoder's placement (2 % selector keys, then keys "
+    print(f"keyframes only (--no-residuals), {len(files)} clips: the encoder's placement (evenly spaced keys for 2 % of the frames, then keys "
           f"where the decoded motion breaks the bound) against the fewest lri-greedy keys that hold it alone")
     for b in (1.0, 5.0):
         sel = [r for r in rows if r[1] == b]
