@@ -1,5 +1,6 @@
-"""Which decoder a clip's metadata frame calls for: section 4's `decoder.ClipDecoder`, or for a
-lossless clip (SPEC 11) `lossless_clip.LosslessDecoder`; both decode chunks, ranges and poses."""
+"""Which decoder a clip's metadata frame calls for: section 4's `decoder.ClipDecoder`, for a
+tiered clip (SPEC 10) `tiers.TieredDecoder`, or for a lossless clip (SPEC 11)
+`lossless_clip.LosslessDecoder`; all decode chunks, ranges and poses."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from .decoder import EXPANSION, ClipDecoder
 from .errors import FormatError
 from .layout import decompress
 from .lossless_clip import KIND, LosslessDecoder, meta_kind
+from .tiers import KIND as TIERED, TieredDecoder
 
 __all__ = ["open_decoder"]
 
@@ -22,6 +24,8 @@ def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip
             raise FormatError(f"{what}: {dec.frame_count:,} frames of {dec.skeleton.joint_count} joints are more than the "
                               f"{stored_bytes:,} bytes the clip stores can hold ({EXPANSION:,} joint-frames a byte)")
         return dec
+    if kind == TIERED:
+        return TieredDecoder(meta_frame, skeletons, dctx, what, stored_bytes=stored_bytes)
     if kind is not None:
         raise FormatError(f"{what}: unknown clip kind {kind!r} (written by a newer mocodec?)")
     return ClipDecoder(meta_frame, skeletons, dctx, what, stored_bytes=stored_bytes)

@@ -2,9 +2,11 @@
 coded, the lattice steps that meet the error bound, the keyframes and chunks, and the integer
 streams that result; then `encode` lays them out as frames (`layout`) and decodes them back.
 
-The bound is ACL's metric (`metrics.shell_errors`): virtual vertices ``shell`` along each joint's
-local axes, object space, every joint and frame. The plan tightens until the decoded motion is
-within the bound everywhere; `encode` returns only bytes that decode to that motion.
+The bound is what `metrics.bound_errors` measures: ACL's metric (virtual vertices ``shell`` along
+each joint's local axes, object space) and the world position of every joint and end site, every
+frame. Every check here runs on `metrics.JointPoints` (each joint's origin, shell vertices and end
+sites). The plan tightens until the decoded motion is within the bound everywhere and raises if
+its final check fails; `encode` returns only bytes that decode to that motion.
 """
 
 from __future__ import annotations
@@ -18,13 +20,13 @@ from . import quat
 from .clip import Clip
 from .decoder import ClipDecoder, basis_matrix
 from .errors import InvalidParameterError
-from .keyframes import METHODS, select_keyframes
+from .keyframes import METHODS, select_keyframes, uniform
 from .kinematics import forward_kinematics
-from .lattice import Quantized, basis_for, chunk_of_frames, dequantize, quantize, splice
+from .lattice import Quantized, bases_for, chunk_of_frames, dequantize, quantize, splice
 from .layout import FORMAT_VERSION, compress, pack_chunk, pack_meta, uncoded_rotations, uncoded_translations, zstd_level
-from .metrics import ACL_SHELL_MM, shell_from_world, shell_worst
+from .metrics import ACL_SHELL_MM, JointPoints, matrix_columns, point_errors, points_worst
 from .repair import repair
-from .streams import join, split
+from .streams import join, spline_prediction, split
 
 __all__ = ["EncoderSettings", "Plan", "plan_encoding", "chunk_streams", "rebuild", "levers", "DEFAULT_METHOD",
            "EncodedClip", "encode", "WRITER"]
@@ -41,7 +43,8 @@ class EncoderSettings:
     """What the encoder is asked for. Every field has a unit and a default.
 
     Attributes:
-        max_error_mm: the bound, millimetres on ACL's shell (default 0.1 mm = ACL's 0.01 cm).
+        max_error_mm: the bound, millimetres, on ACL's shell and on the world position of every
+            joint and end site (default 0.1 mm = ACL's 0.01 cm).
         shell_mm: virtual vertex distance from each joint, millimetres (default 30 = ACL's 3 cm).
         keyframes: number of keyframes; None lets the encoder choose the smallest file.
         keyframe_ratio: keyframes as a fraction of frames (instead of ``keyframes``).
@@ -96,7 +99,7 @@ class Plan:
     chunk_starts: np.ndarray  # (C,) first frame of each chunk
     const_rotations: np.ndarray  # (J, 4) used for joints whose rotation is not coded
     const_translations: np.ndarray  # (J, 3) used for joints whose translation is not coded
-    max_error_mm: float  # measured worst shell error of the decoded motion
+    max_error_mm: float  # measured worst error of the decoded motion (shell, joint and end-site positions)
     worst_joint: int
     worst_frame: int
     residuals: bool
@@ -106,35 +109,41 @@ class Plan:
 
 
 def levers(skeleton, shell: float) -> np.ndarray:
-    """Per joint: the farthest any joint below it (itself included) plus the shell reaches, at rest.
+    """Per joint: the farthest any point below it (itself included) reaches, at rest: a joint
+    below plus the shell, or an end site below.
 
-    A rotation error of e radians at joint j moves those vertices by up to ``lever_j * e``.
+    A rotation error of e radians at joint j moves those points by up to ``lever_j * e``.
     """
-    rest = skeleton.rest_positions(end_sites=False)
     count = skeleton.joint_count
+    rest = skeleton.rest_positions(end_sites=True)
+    # every point with the joint it hangs from and what it adds: the shell for a joint, nothing for an end site
+    owner = np.concatenate([np.arange(count), skeleton.end_site_parents])
+    extra = np.concatenate([np.full(count, shell), np.zeros(skeleton.end_site_parents.size)])
     lever = np.full(count, shell)
-    for v in range(count):
-        a = v
-        while a >= 0:
-            lever[a] = max(lever[a], float(np.linalg.norm(rest[v] - rest[a])) + shell)
-            a = skeleton.parents[a]
+    point = np.arange(owner.size)
+    anc = owner
+    while point.size:  # one ancestor level up per pass, every point at once: depth passes
+        np.maximum.at(lever, anc, np.linalg.norm(rest[point] - rest[anc], axis=1) + extra[point])
+        anc = skeleton.parents[anc]
+        keep = anc >= 0
+        point, anc = point[keep], anc[keep]
     return lever
 
 
 def chart_bases(rotations: np.ndarray, rot_joints: np.ndarray):
-    """Per coded joint, the chart basis (`lattice.basis_for`), as matrices ``(R, 3, 3)`` and as
+    """Per coded joint, the chart basis (`lattice.bases_for`), as matrices ``(R, 3, 3)`` and as
     the float32 quaternions the file stores ``{index in rot_joints: (4,)}``; the matrices are
     made from the stored quaternions, so encoder and decoder use the same."""
     mats = np.broadcast_to(np.eye(3), (rot_joints.size, 3, 3)).copy()
-    stored = {}
-    for i, j in enumerate(rot_joints):
-        q = quat.continuous(rotations[:, j], axis=0)
-        b = basis_for(quat.to_mrp(q))
-        if b is None:
-            continue
-        bq = Rotation.from_matrix(b).as_quat().astype(np.float32)
-        stored[i] = bq
-        mats[i] = basis_matrix(bq)
+    q = quat.continuous(rotations[:, rot_joints], axis=0)
+    found, vectors = bases_for(np.swapaxes(quat.to_mrp(q), 0, 1))
+    idx = np.nonzero(found)[0]
+    if idx.size == 0:
+        return mats, {}
+    bq = Rotation.from_matrix(vectors[idx]).as_quat().astype(np.float32)
+    stored = {int(i): bq[k] for k, i in enumerate(idx)}
+    for k, i in enumerate(idx):
+        mats[i] = basis_matrix(bq[k])
     return mats, stored
 
 
@@ -225,9 +234,10 @@ def _float32_down(x: np.ndarray) -> np.ndarray:
     return f.astype(np.float64)
 
 
-def _measure(skeleton, world, rotations, translations, shell):
+def _measure(skeleton, world, rotations, translations, points):
+    """Exact errors ``(T, J)`` of decoded local motion (`metrics.point_errors`)."""
     wr, wp = forward_kinematics(skeleton, rotations, translations)
-    return shell_from_world(world[0], world[1], wr, wp, shell)
+    return point_errors(world[0], world[1], wr, wp, points, np.arange(skeleton.joint_count))
 
 
 def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
@@ -243,6 +253,8 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
     # (SPEC.md 6.4), which must never tip a bone-frame over it
     bound = settings.max_error_mm / mm * (1.0 - 1e-9)
     shell = settings.shell_mm / mm
+    points = JointPoints.of(sk, shell)
+    by_joint = np.arange(sk.joint_count)[:, None]  # joint of each row of joint-major arrays
     world = forward_kinematics(sk, clip.rotations, clip.translations)
     world_r_jm = np.ascontiguousarray(np.swapaxes(world[0], 0, 1))  # joint-major, as quantize's
     world_p_jm = np.ascontiguousarray(np.swapaxes(world[1], 0, 1))
@@ -288,9 +300,106 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
 
     def check(lat, keys, residuals):
         if residuals:  # every frame decodes to its lattice value: quantize's own FK is the decoder's
-            return shell_worst(world_r_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, shell).T
+            return points_worst(world_r_jm, world_p_jm, lat.jm_world_rotations, lat.jm_world_positions, points, by_joint).T
         r, t = rebuild(lat, keys, starts, frames, residuals, const_rot, const_tr)
-        return _measure(sk, world, r, t, shell)
+        return _measure(sk, world, r, t, points)
+
+    cached: dict = {}
+
+    # from KEYS_ONLY_FROM_MM up (or when asked) a keyframes-only plan is made too, and the pass
+    # that tells the scale holding the bound is its lattice: every frame, at a share of the bound
+    keys_only = not settings.residuals or (_key_count(settings, frames) is None and settings.max_error_mm >= KEYS_ONLY_FROM_MM
+                                           and frames > 2)
+
+    def hold_scale():
+        """The scale that holds the bound, from one pass (`SCALE_GUESS`, or the keys-only lattice
+        at `KEYS_ONLY_LATTICE` of the bound): the one that puts a high quantile of its errors
+        (`HOLD_QUANTILE`) at `HOLD_AT` of the bound. From four chunks up, every other chunk is
+        enough to tell it, where the pass is not the keys-only lattice."""
+        if "hold" not in cached:
+            if keys_only:
+                scale, rows, probe = KEYS_ONLY_LATTICE * bound, np.arange(frames), starts
+            else:
+                scale, probe = SCALE_GUESS * bound, (starts[::2] if starts.size >= 4 else starts)
+                rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
+            part = quantize_rows(*_steps(scale, lever, rot_joints, tr_joints), None if keys_only else rows,
+                                 probe if keys_only else np.searchsorted(rows, probe))
+            _check_range(part, settings)
+            q, worst = _hold_quantile(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
+                                      part.jm_world_positions, points, by_joint)
+            stats["passes"] += 1
+            stats["trace"] = [(scale / bound, q / bound)]
+            cached["hold"] = scale * HOLD_AT * bound / max(q, 1e-30)
+            if keys_only:
+                cached["keys_lattice"] = (part, worst, scale)
+        return cached["hold"]
+
+    def keys_only_errors(lat, keys, rows):
+        """The worst error of the keys-only decode at each of the frames ``rows`` (sorted),
+        computed for those frames alone: the spline through each chunk's key integers
+        (`streams`), then dequantized and forward kinematics, as `rebuild` and `_measure` do for
+        every frame. Exact where over the bound; elsewhere a bound under it (`points_worst`'s)."""
+        ints = cached.get("ints")
+        if ints is None or cached.get("ints_of") is not lat:
+            ints = np.concatenate([lat.rot_ints.reshape(frames, -1), lat.tr_ints.reshape(frames, -1)], axis=1)
+            cached["ints"], cached["ints_of"] = ints, lat
+        sub = ints[rows]
+        is_key = np.zeros(frames, dtype=bool)
+        is_key[keys] = True
+        c_of = chunk_of[rows]
+        between = ~is_key[rows]
+        for c in np.unique(c_of[between]):
+            sel = np.nonzero(between & (c_of == c))[0]
+            k = keys[(keys >= starts[c]) & (keys <= ends[c])]
+            sub[sel] = spline_prediction(k - starts[c], ints[k], rows[sel] - starts[c])
+        R, P = lat.rot_joints.size, lat.tr_joints.size
+        rot, tr = dequantize(lat.rot_steps, lat.rot_ref, sub[:, : 3 * R].reshape(rows.size, R, 3), lat.tr_steps,
+                             sub[:, 3 * R :].reshape(rows.size, P, 3), None, lat.rot_bases, chunk=c_of)
+        out_r = np.broadcast_to(const_rot, (rows.size,) + const_rot.shape).copy()
+        out_t = np.broadcast_to(const_tr, (rows.size,) + const_tr.shape).copy()
+        out_r[:, lat.rot_joints] = rot
+        out_t[:, lat.tr_joints] = tr
+        wr, wp = forward_kinematics(sk, out_r, out_t)
+        W, P = world[0][rows], world[1][rows]
+        dot = np.abs(np.einsum("...k,...k->...", W, wr))
+        dp = P - wp
+        upper = 2.0 * points.reach * np.sqrt(np.maximum(0.0, 1.0 - dot * dot)) + np.sqrt(np.einsum("...k,...k->...", dp, dp))
+        over = np.nonzero(upper > bound)
+        if over[0].size:
+            upper[over] = point_errors(W[over], P[over], wr[over], wp[over], points, over[1])
+        return upper.max(axis=1)
+
+    def keys_only_search():
+        """Keyframes only: a lattice at `KEYS_ONLY_LATTICE` of the bound (interpolation between
+        keys has the rest of it); then either the requested number of keys from the selector,
+        or evenly spaced keys for 2 % of the frames refined where the keys-only decode breaks
+        the bound (`_refine_keys`)."""
+        hold_scale()
+        lat, worst, scale = cached["keys_lattice"]
+        while worst > bound:  # every frame a key must hold the bound, or the refinement could not end
+            scale *= 0.7
+            lat = lattice_for(scale)
+            worst = float(check(lat, None, True).max())
+            stats["passes"] += 1
+        wanted = _key_count(settings, frames)
+        if wanted is not None:
+            keys = _with_ends(_select(clip, wanted, settings.method), starts, ends)
+            err = check(lat, keys, False)
+            if float(err.max()) > bound:
+                t, j = np.unravel_index(int(np.argmax(err)), err.shape)
+                raise InvalidParameterError(
+                    f"clip {clip.name!r}: {keys.size} keyframes without residuals cannot meet the bound of "
+                    f"{settings.max_error_mm:g} mm (worst {float(err[t, j]) * mm:.3g} mm at joint "
+                    f"{sk.names[j]!r}, frame {t}); leave out --keyframes/--keyframe-ratio to let the encoder "
+                    f"place as many as the bound needs, loosen --max-error, or keep the residuals")
+            return lat, keys, err
+        seed = _with_ends(uniform(frames, max(2, int(KEYS_ONLY_SEED * frames))), starts, ends)
+        keys = _refine_keys(seed, lambda keys, rows: keys_only_errors(lat, keys, rows), frames, bound, stats)
+        err = check(lat, keys, False)  # every frame, through the decoder's own code
+        while float(err.max()) > bound:  # never seen: the frames' own errors are the same numbers
+            keys = np.union1d(keys, np.nonzero(err.max(axis=1) > bound)[0])
+            err = check(lat, keys, False)
+        return lat, keys, err
 
     stats: dict = {"passes": 0}
     residuals = settings.residuals
@@ -301,43 +410,33 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
             lat = _grow_steps(lat, lattice_with, error_of, bound, stats)
             err = error_of(lat)
             for factor in BOLDER_HIGH:  # the boldest that can be mended
-                bolder = _bolder(sk, world4, lat.rot_steps * factor, lat.tr_steps, lattice_with, bound, shell, starts, stats)
+                bolder = _bolder(sk, world4, lat.rot_steps * factor, lat.tr_steps, lattice_with, bound, points, starts, stats)
                 if bolder is not None:
                     lat, err = bolder
                     break
-            lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, shell, starts, stats)
+            lat, err = _grow_mended(sk, world4, lat, err, lattice_with, bound, points, starts, stats)
         else:
-            # one pass at the guess tells the largest scale that holds the bound (to the +-8 %
-            # of its jumps): go BOLDER from there, and search only if that cannot be mended.
-            # From four chunks up, every other chunk is enough to tell it.
-            scale = SCALE_GUESS * bound
-            probe = starts[::2] if starts.size >= 4 else starts
-            rows = np.concatenate([np.arange(a, ends[c] + 1) for c, a in enumerate(starts) if a in probe])
+            # from the scale that holds the bound go BOLDER, and search only if that cannot be mended
+            scale = hold_scale()
             rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-            part = quantize_rows(rs, ts, rows, np.searchsorted(rows, probe))
-            _check_range(part, settings)
-            worst = float(shell_worst(world_r_jm[:, rows], world_p_jm[:, rows], part.jm_world_rotations,
-                                      part.jm_world_positions, shell).max())
-            stats["passes"] += 1
-            stats["trace"] = [(SCALE_GUESS, worst / bound)]
-            if not 0.92 * bound <= worst <= bound:
-                scale *= 0.975 * bound / max(worst, 1e-30)
-            rs, ts = _steps(scale, lever, rot_joints, tr_joints)
-            bolder = _bolder(sk, world4, rs * BOLDER, ts, lattice_with, bound, shell, starts, stats)
-            if bolder is not None:
-                lat, err = bolder
-                stats["scale"] = scale * BOLDER
+            for factor in BOLDER_STEPS:  # a step less bold where the boldest cannot be mended
+                bolder = _bolder(sk, world4, rs * factor, ts, lattice_with, bound, points, starts, stats)
+                if bolder is not None:
+                    lat, err = bolder
+                    stats["scale"] = scale * factor
+                    stats["bolder"] = factor
+                    break
             else:
                 lat, err = _search_scale(lattice_for, error_of, bound, stats)
         keys = _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr)
         if _key_count(settings, frames) is None and settings.max_error_mm >= KEYS_ONLY_FROM_MM and frames > 2:
             # at looser bounds a keyframes-only plan is often smaller: keep whichever is
-            alt_lat, alt_keys, alt_err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
+            alt_lat, alt_keys, alt_err = keys_only_search()
             if size_of(Plan(alt_lat, alt_keys, starts, const_rot, const_tr, 0.0, 0, 0, False)) < size_of(
                     Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)):
                 lat, keys, err, residuals = alt_lat, alt_keys, alt_err, False
     else:
-        lat, keys, err = _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats)
+        lat, keys, err = keys_only_search()
     plan = Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, residuals, stats)
     plan.bases = basis_quats
     # the final check, on the motion rebuilt from the chosen streams exactly as decoded
@@ -345,12 +444,13 @@ def plan_encoding(clip, settings: EncoderSettings, size_of=None) -> Plan:
         plan.decoded = (lat.decoded_rotations, lat.decoded_translations)
     else:
         plan.decoded = rebuild(lat, keys, starts, frames, False, const_rot, const_tr)
-        err = _measure(sk, world, plan.decoded[0], plan.decoded[1], shell)
+        err = _measure(sk, world, plan.decoded[0], plan.decoded[1], points)
     t, j = np.unravel_index(int(np.argmax(err)), err.shape)
     plan.max_error_mm = float(err[t, j]) * mm
     plan.worst_joint, plan.worst_frame = int(j), int(t)
-    if plan.max_error_mm > settings.max_error_mm:
-        raise AssertionError("internal: the plan breaks its own bound")  # never written
+    if not plan.max_error_mm <= settings.max_error_mm:
+        raise AssertionError(f"internal: the plan breaks its own bound ({plan.max_error_mm:.6g} mm at joint "
+                             f"{sk.names[j]!r}, frame {t})")  # never written
     return plan
 
 
@@ -370,6 +470,22 @@ def _check_range(lat: Quantized, settings: EncoderSettings):
 
 # The step scale that lands on the bound is 0.49-0.62 of it on every dev clip measured: start there.
 SCALE_GUESS = 0.55
+# The scale that holds the bound, told from one pass: the one that puts this quantile of the
+# bone-frame errors at HOLD_AT of the bound. The maximum itself jumps by +-8 % with any change
+# of the rounding (a clip turned by 0.001 degree), and the file's size with it; a high quantile
+# moves by 1-2 %. On the 105 HDM05 and Bandai dev clips at 0.1 mm, HOLD_AT from 0.74 to 0.86
+# gave totals within 0.8 % of each other, 0.80 the smallest.
+HOLD_QUANTILE = 0.99
+HOLD_AT = 0.80
+
+
+def _hold_quantile(wra, wpa, wrb, wpb, points, joints) -> tuple[float, float]:
+    """The ``HOLD_QUANTILE`` quantile of the bone-frame errors and their maximum
+    (`metrics.points_worst`, which computes both exactly)."""
+    n = int(np.prod(wra.shape[:-1]))
+    top = max(1, int(round((1.0 - HOLD_QUANTILE) * n)))
+    err = points_worst(wra, wpa, wrb, wpb, points, joints, top=top).ravel()
+    return float(np.partition(err, n - top)[n - top]), float(err.max())
 
 
 def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int = 3):
@@ -413,10 +529,11 @@ def _search_scale(lattice_for, error_of, bound: float, stats: dict, tries: int =
 # bytes, 1.2 -> 3.6 %, 1.3 -> 4.9 %, 1.45 -> 4.8 % (6 clips could not be mended), 1.6 -> 1.6 %.
 # Taken from one pass's estimate of that scale, not a search, it saves the search's passes.
 BOLDER = 1.3
+BOLDER_STEPS = (BOLDER, 1.15, 1.0)  # in turn, where the bolder cannot be mended
 BOLDER_HIGH = (1.45, 1.3, 1.15)  # on the per-joint steps `_grow_steps` found
 
 
-def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, shell: float, starts, stats: dict):
+def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, points, starts, stats: dict):
     """``(lattice, errors)`` with these steps and the bound held by `repair.repair`, or None
     when it cannot be mended. (Callers grow the rotation steps only: moving rotation integers
     cannot mend a translation's rounding.)"""
@@ -431,7 +548,7 @@ def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, sh
         return lattice_with(rs, tr_steps, force, only=force[0], base=trial)
 
     try:
-        mended = repair(skeleton, world, trial, requantize, bound, shell, starts)  # world: (W, P, W_jm, P_jm)
+        mended = repair(skeleton, world, trial, requantize, bound, points, starts)  # world: (W, P, W_jm, P_jm)
     except InvalidParameterError:  # a frame re-quantized apart from its spinning chunk ran off the lattice
         mended = None
     stats["passes"] += passes[0]
@@ -449,12 +566,12 @@ def _bolder(skeleton, world, rot_steps, tr_steps, lattice_with, bound: float, sh
 GROW_MENDED = (1.25, 1.1)
 
 
-def _grow_mended(skeleton, world, lat, err, lattice_with, bound, shell, starts, stats):
+def _grow_mended(skeleton, world, lat, err, lattice_with, bound, points, starts, stats):
     for factor in GROW_MENDED:
         for i in range(lat.rot_steps.size):
             rs = lat.rot_steps.copy()
             rs[i] *= factor
-            bolder = _bolder(skeleton, world, rs, lat.tr_steps, lattice_with, bound, shell, starts, stats)
+            bolder = _bolder(skeleton, world, rs, lat.tr_steps, lattice_with, bound, points, starts, stats)
             if bolder is not None:
                 lat, err = bolder
     return lat, err
@@ -506,78 +623,82 @@ def _choose_keys(clip, settings, lat, starts, ends, size_of, const_rot, const_tr
     if wanted is None:
         # the encoder's choice: rank keyframe densities by the size their streams compress to
         # (evenly spaced keys stand in for the method's, which are placed once, at the winner)
-        best = None
+        best = every = None
         for spacing in (1, 2, 3, 4, 6, 8, 12, 16):
             count = max(2, int(round((frames - 1) / spacing)) + 1)
             keys = _with_ends(np.round(np.linspace(0, frames - 1, min(count, frames))).astype(np.int64), starts, ends)
             size = size_of(Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True))
+            every = every or (size, keys)
             if best is None or size < best[0]:
                 best = (size, count)
             else:
                 break  # sizes rise steadily past the best density
             if count >= frames and spacing > 1:
                 break
-        wanted = best[1]
+        if best[1] >= frames:
+            return every[1]
+        # the method's keys at that density against every frame a key, by their own sizes: near
+        # a tie of the stand-ins the method's keys can be far larger (CMU 131_01 at 0.1 mm: 16 %),
+        # and which stand-in wins flips with as little as the performer's heading
+        keys = _with_ends(_select(clip, best[1], settings.method), starts, ends)
+        if size_of(Plan(lat, keys, starts, const_rot, const_tr, 0.0, 0, 0, True)) < every[0]:
+            return keys
+        return every[1]
     return _with_ends(_select(clip, wanted, settings.method), starts, ends)
 
 
-# Keys-only: the selector seeds this share of the frames, then the encoder inserts keys where the
-# decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.848 and 0.700 of the bytes
+# Keys-only: evenly spaced keys for this share of the frames, then the encoder inserts keys where
+# the decoded motion breaks the bound. On 24 dev clips at 1 and 5 mm: 0.848 and 0.700 of the bytes
 # of the fewest selector keys that hold the bound (benchmarks/bench_codec.py keys); seeds from
-# 2 % to 20 % of the frames gave results within 1 % of each other.
+# 2 % to 20 % of the frames, by the selector or evenly spaced, gave results within 1 % of each
+# other, and the selector's (LRI features of every frame) cost 13 % of an encode at 1 mm.
 KEYS_ONLY_SEED = 0.02
-# The share of the bound the key values' lattice takes; interpolation between keys has the rest.
-# On six clips at 1 and 5 mm: 0.2 -> 164,061 and 75,474 bytes, 0.6 -> 131,788 and 63,052, 0.8 ->
-# 129,670 and 64,842: a coarser lattice makes keys cheaper by more than it makes them denser.
-KEYS_ONLY_LATTICE = 0.6
+# The key values' lattice scale, a share of the bound; interpolation between keys has the rest
+# of the bound. It is also the pass that tells the scale holding the bound, so the keyframes-only
+# plan costs no search of its own. Before, a search put the lattice's worst error at 0.6 of the
+# bound (on six clips at 1 and 5 mm: 0.2 -> 164,061 and 75,474 bytes, 0.6 -> 131,788 and 63,052,
+# 0.8 -> 129,670 and 64,842: a coarser lattice makes keys cheaper by more than it makes them
+# denser), which this scale gives on a typical clip.
+KEYS_ONLY_LATTICE = 0.33
 # From this bound up, an encoder allowed residuals also tries a keyframes-only plan and keeps the
 # smaller. On 12 dev clips keys-only was smaller on 0 at 0.1 mm, 6 at 0.3 mm, 9 at 1 mm and all
 # at 10 mm (by 32 % in total there); below, trying would only cost encode time.
 KEYS_ONLY_FROM_MM = 0.25
 
 
-def _keys_only_search(clip, settings, lattice_for, check, bound, starts, ends, stats):
-    """Keyframes only: a lattice within 0.6 of the bound; then either the requested number
-    of keys from the selector, or the selector's keys for 2 % of the frames refined where the
-    keys-only decode breaks the bound (`_refine_keys`)."""
-    frames = clip.frame_count
-    lat, _ = _search_scale(lattice_for, lambda lat: check(lat, np.arange(frames), True), KEYS_ONLY_LATTICE * bound, stats)
-    wanted = _key_count(settings, frames)
-    if wanted is not None:
-        keys = _with_ends(_select(clip, wanted, settings.method), starts, ends)
-        err = check(lat, keys, False)
-        if float(err.max()) > bound:
-            t, j = np.unravel_index(int(np.argmax(err)), err.shape)
-            mm = clip.unit.mm
-            raise InvalidParameterError(
-                f"clip {clip.name!r}: {keys.size} keyframes without residuals cannot meet the bound of "
-                f"{settings.max_error_mm:g} mm (worst {float(err[t, j]) * mm:.3g} mm at joint "
-                f"{clip.skeleton.names[j]!r}, frame {t}); leave out --keyframes/--keyframe-ratio to let the encoder "
-                f"place as many as the bound needs, loosen --max-error, or keep the residuals")
-        return lat, keys, err
-    seed = _with_ends(_select(clip, max(2, int(KEYS_ONLY_SEED * frames)), settings.method), starts, ends)
-    keys, err = _refine_keys(lat, seed, check, bound, stats)
-    return lat, keys, err
-
-
-def _refine_keys(lat, keys, check, bound, stats):
+def _refine_keys(keys, frame_errors, frames: int, bound: float, stats: dict) -> np.ndarray:
     """Insert the worst frame of every segment between keys where the keys-only decode breaks
     the bound, until it holds nowhere. Keys decode to their lattice values, within the bound,
     so every round adds a frame to each failing segment and the loop ends (at the latest with
-    every frame a key)."""
+    every frame a key). ``frame_errors(keys, rows)`` gives the worst error of each of the frames
+    ``rows``; after the first round only the frames whose spline a new key changes are measured
+    again (a key moves the tangents of its neighbours: from the key two before it to the key two
+    after)."""
     keys = np.unique(keys)
+    worst = np.zeros(frames)
+    rows = np.setdiff1d(np.arange(frames), keys)
     while True:
-        err = check(lat, keys, False)
+        if rows.size:
+            worst[rows] = frame_errors(keys, rows)
         stats["passes"] += 1
-        worst = err.max(axis=1)  # (T,) worst joint of each frame
         over = np.nonzero(worst > bound)[0]
         if over.size == 0:
-            return keys, err
+            return keys
         seg = np.searchsorted(keys, over, side="right") - 1
         order = np.lexsort((-worst[over], seg))  # by segment, worst first
         first = np.ones(order.size, dtype=bool)
         first[1:] = seg[order][1:] != seg[order][:-1]
-        keys = np.union1d(keys, over[order][first])
+        new = over[order][first]
+        keys = np.union1d(keys, new)
+        worst[new] = 0.0  # a key decodes to its lattice value, within the bound
+        pos = np.searchsorted(keys, new)
+        lo, hi = keys[np.maximum(pos - 2, 0)], keys[np.minimum(pos + 2, keys.size - 1)]
+        mark = np.zeros(frames + 1, dtype=np.int64)
+        np.add.at(mark, lo + 1, 1)
+        np.add.at(mark, hi, -1)
+        changed = np.cumsum(mark[:frames]) > 0
+        changed[keys] = False
+        rows = np.nonzero(changed)[0]
 
 
 def _entropy_bytes(plan: Plan) -> float:

@@ -67,7 +67,7 @@ def test_hostile_file_is_one_clean_error_in_bounded_time_and_memory(name, tmp_pa
             continue  # a source file's SHA-256 is restore's to check; its motion decodes
         status = main(argv)
         err = capsys.readouterr().err
-        if status == 0 and argv[0] == "info" and "chunk" in name:
+        if status == 0 and argv[0] == "info" and ("chunk" in name or name.startswith("tier_")):  # a tier frame is a chunk
             continue
         if argv[0] == "restore" and not name.startswith("lossless_"):
             continue  # no source files: restore says so (another test)
@@ -113,8 +113,8 @@ def test_the_command_line_stays_small_on_every_hostile_file(tmp_path):
                 err = io.StringIO()
                 with contextlib.redirect_stderr(err):
                     code = main(argv)
-                if (code, err.getvalue()) == (0, "") and argv[0] == "info" and "chunk" in f:
-                    continue  # info reads no chunk
+                if (code, err.getvalue()) == (0, "") and argv[0] == "info" and ("chunk" in f or "/tier_" in f):
+                    continue  # info reads no chunk (a tier frame is a tiered clip's chunk)
                 if code != 1 or err.getvalue().count("\\n") != 1:
                     print(f, argv[0], code, repr(err.getvalue()), file=sys.stderr)
                     sys.exit(3)
