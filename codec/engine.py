@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import quat
+from . import meshopt_filters, quat
 from .errors import InvalidParameterError
 from .kinematics import forward_kinematics
 from .metrics import ACL_SHELL_MM, matrix_columns
@@ -44,6 +44,7 @@ INTERPOLATIONS = (LINEAR, CUBICSPLINE)
 SHORT_SCALE = 1.0 / 32767.0
 _SHARE = 2.0  # each joint's share of the bound before the whole-skeleton check adds keys
 _SHORT_SHARE = 0.75  # normalized shorts where their rounding moves no point by more than this of the bound
+_NEGLIGIBLE = 1e-3  # of a channel's tolerance: an error this small cannot be what breaks the bound
 _MAX_SPLITS = 64
 _MAX_REPAIRS = 200
 
@@ -66,6 +67,15 @@ class Track:
         shorts: ``(K, C)`` or, for CUBICSPLINE, ``(K, 3, C)`` (in-tangent, value, out-tangent)
             int16 when the channel stores as glTF normalized signed shorts (rotations only),
             else None. ``values`` are then ``float32(shorts * (1 / 32767))``.
+        filter: for keys made for EXT_meshopt_compression (``engine_keys(..., meshopt=True)``),
+            the meshopt filter the outputs are stored through: ``"QUATERNION"`` (``encoded``
+            ``(K, 4)`` int16, decoded to normalized shorts), ``"EXPONENTIAL"`` (``encoded``
+            ``(K, C)`` or, for CUBICSPLINE, ``(K, 3, C)`` uint32 mantissa and exponent, decoded
+            to float32), or None (float32 or shorts as above). ``values`` (and the tangents) are
+            what the filter's decoding gives, exactly (`codec.meshopt_filters`).
+        encoded: the filter's input rows, as the file stores them before meshopt's attribute codec.
+        times_encoded: ``(K,)`` uint32, the exponential filter's input for ``times`` (meshopt
+            keys: times are then multiples of a power of two, exact in float32), or None.
     """
 
     joint: int
@@ -76,6 +86,9 @@ class Track:
     in_tangents: np.ndarray | None = None
     out_tangents: np.ndarray | None = None
     shorts: np.ndarray | None = None
+    filter: str | None = None
+    encoded: np.ndarray | None = None
+    times_encoded: np.ndarray | None = None
 
     @property
     def key_count(self) -> int:
@@ -83,7 +96,9 @@ class Track:
 
     @property
     def nbytes(self) -> int:
-        """Stored bytes of the channel's outputs (times not included)."""
+        """Stored bytes of the channel's outputs (times not included), before any compression."""
+        if self.encoded is not None:
+            return int(self.encoded.nbytes)
         per = 2 if self.shorts is not None else 4
         return self.values.size * per * (3 if self.interpolation == CUBICSPLINE else 1)
 
@@ -346,8 +361,10 @@ def _matvec(a, v):
 class _Problem:
     """The clip in metres, its reference world motion, levers and tolerances."""
 
-    def __init__(self, clip, max_error_mm: float, shell_mm: float):
+    def __init__(self, clip, max_error_mm: float, shell_mm: float, meshopt: bool = False,
+                 time_exponent: int | None = None):
         sk = clip.skeleton
+        self.meshopt = meshopt
         self.clip = clip
         self.skeleton = sk
         self.T, self.J = clip.frame_count, sk.joint_count
@@ -362,6 +379,20 @@ class _Problem:
         self.es_offsets = sk.end_site_offsets * self.metres
         self.sample_times = np.arange(self.T) / self.fps
         self.key_times = _f32(self.sample_times)
+        self.time_exponent = None
+        if meshopt:
+            # key times as multiples of 2^-s (the exponential filter stores them exactly, and they
+            # delta-code far better than float32): by default s as large as 24-bit mantissas
+            # allow (the last frame's time rounds by at most what float32 rounds it by)
+            last = self.sample_times[-1]
+            finest = 24 if last <= 0 else min(24, int(np.floor(np.log2(((1 << 23) - 1) / last))))
+            self.time_exponent = finest if time_exponent is None else min(int(time_exponent), finest)
+            self.key_times = np.rint(self.sample_times * 2.0 ** self.time_exponent) / 2.0 ** self.time_exponent
+        self.exact_times = self.time_exponent is None or time_exponent is None
+        # per frame, where its key sits: -1 after its sample time (the sample lies in the interval
+        # before the key), +1 before it, 0 on it
+        self.key_side = np.zeros(self.T, dtype=np.int64) if self.exact_times else \
+            np.sign(self.sample_times - self.key_times).astype(np.int64)
         wr, wp = forward_kinematics(sk, self.rot, self.tr)
         self.ref_m = np.moveaxis(matrix_columns(wr), (0, 1), (-2, -1))  # (T, J, 3, 3)
         self.ref_p = wp
@@ -377,6 +408,22 @@ class _Problem:
                 anc[v, a] = True
                 a = sk.parents[a]
         self.ancestors = anc
+
+    def at_key_times(self, src: np.ndarray, path: str) -> np.ndarray:
+        """The source ``(T, J, C)`` at each frame's key time (keys on a coarse time grid sit up
+        to half a grid step off their frame: their values are the source's slerp or lerp between
+        the frames around that time)."""
+        if self.exact_times or self.T < 2:
+            return src
+        u = (self.key_times - self.sample_times) * self.fps  # within (-0.5, 0.5) frames
+        k = np.arange(self.T)
+        other = np.clip(np.where(u >= 0, k + 1, k - 1), 0, self.T - 1)
+        w = np.abs(u)[:, None, None]
+        a, b = src, src[other]
+        if path != "rotation":
+            return a + (b - a) * w
+        b = np.where((np.einsum("tjk,tjk->tj", a, b) < 0)[..., None], -b, b)
+        return quat.mul(a, quat.exp(quat.log(quat.mul(quat.conj(a), b)) * w))
 
     def _levers(self) -> np.ndarray:
         """Per joint: the longest chain (bone lengths at their largest over the clip) from it to
@@ -395,15 +442,91 @@ class _Problem:
         return reach + self.shell
 
 
+# -- how a channel is stored ---------------------------------------------------------------------
+
+class _Levels:
+    """The ways one channel kind can be stored, coarsest first. Level ``l`` of a joint gives the
+    values the engine reads (float32-exact, held as float64) and the rows the file stores.
+
+    Plain glTF: rotations as normalized shorts, then float32; translations float32. For
+    EXT_meshopt_compression: LINEAR rotations through the quaternion filter at 4 to 16 bits, then
+    as fixed-point numbers through the exponential filter (one exponent, 2^-15 to 2^-23);
+    CUBICSPLINE rotations fixed-point only (their tangents share the accessor, which the
+    quaternion filter cannot hold); translations fixed-point (one exponent per track, 4 m to
+    1 nm); float32 last. Tangents are stored at the value's exponent plus ``tangent_shift``
+    (they are per second; a frame's share of one is what moves the curve)."""
+
+    def __init__(self, path: str, interpolation: str, meshopt: bool, fps: float):
+        if path == "rotation":
+            if not meshopt:
+                kinds = [("short", 0)]
+            elif interpolation == LINEAR:
+                kinds = [("quat", b) for b in range(4, 17)] + [("exp", e) for e in range(-15, -24, -1)]
+            else:
+                kinds = [("exp", e) for e in range(-4, -24, -1)]
+        else:
+            kinds = [("exp", e) for e in range(2, -31, -1)] if meshopt else []
+        self.kinds = kinds + [("float", 0)]
+        self.top = len(self.kinds) - 1
+        self.tangent_shift = int(np.floor(np.log2(fps))) + 1 if fps >= 1 else 0
+
+    def filter(self, level: int) -> str | None:
+        return {"quat": meshopt_filters.QUATERNION, "exp": meshopt_filters.EXPONENTIAL}.get(self.kinds[level][0])
+
+    def store(self, src: np.ndarray, level: int):
+        """``src (T, n, C)`` at ``level``: values ``(T, n, C)`` float64, the file's rows
+        ``(T, n, ...)`` (None for float32) and ``(n,)`` whether each joint fits the level."""
+        kind, param = self.kinds[level]
+        n = src.shape[1]
+        if kind == "float":
+            return _f32(src), None, np.ones(n, dtype=bool)
+        if kind == "short":
+            c = unit_shorts(src)
+            return short_values(c), c, np.ones(n, dtype=bool)
+        flat = src.reshape(-1, src.shape[-1])
+        if kind == "quat":
+            # a joint fits where every frame has an encoding every decoder decodes alike
+            enc, robust = meshopt_filters.quat_encode(flat, param)
+            values = short_values(meshopt_filters.quat_decode(enc))
+            return values.reshape(src.shape), enc.reshape(src.shape), robust.reshape(src.shape[:2]).all(axis=0)
+        fits = meshopt_filters.exp_fits(src, param).all(axis=(0, 2))
+        safe = np.where(fits[None, :, None], src, 0.0)
+        enc = meshopt_filters.exp_encode(safe, param)
+        return meshopt_filters.exp_decode(enc).astype(np.float64), enc, fits
+
+    def tangent_exponent(self, level: int) -> int:
+        return self.kinds[level][1] + self.tangent_shift
+
+    def store_tangents(self, t: np.ndarray, level: int):
+        """Tangents ``(T, n, C)`` (per second) as the joint's level stores them, and ``(n,)``
+        whether they fit (shorts hold [-1, 1] only, fixed point 24 bits)."""
+        kind, _ = self.kinds[level]
+        if kind == "float":
+            return _f32(t), np.ones(t.shape[1], dtype=bool)
+        if kind == "short":
+            return short_values(short_quantize(t)), np.abs(t).max(axis=(0, 2)) <= 1.0
+        e = self.tangent_exponent(level)
+        fits = meshopt_filters.exp_fits(t, e).all(axis=(0, 2))
+        enc = meshopt_filters.exp_encode(np.where(fits[None, :, None], t, 0.0), e)
+        return meshopt_filters.exp_decode(enc).astype(np.float64), fits
+
+    def tangent_rows(self, t: np.ndarray, level: int) -> np.ndarray:
+        """The file's rows of tangents ``(K, C)`` already stored at ``level`` (shorts or fixed point)."""
+        if self.kinds[level][0] == "short":
+            return short_quantize(t.astype(np.float64))
+        return meshopt_filters.exp_encode(t.astype(np.float64), self.tangent_exponent(level))
+
+
 # -- per-channel key selection -------------------------------------------------------------------
 
 class _Channel:
     """Keys, stored values and tangents of one channel kind (rotation or translation) of every
-    joint, as ``(T, J, ...)`` arrays: a key on frame t of joint j is ``keys[t, j]``."""
+    joint, as ``(T, J, ...)`` arrays: a key on frame t of joint j is ``keys[t, j]``; each joint's
+    values are stored at one of ``levels`` (its ``level``)."""
 
     def __init__(self, problem: _Problem, path: str, interpolation: str, tol: np.ndarray, short_tol=None):
         """``tol (J,)``: each joint's own error allowed (radians or metres); ``short_tol (J,)``:
-        rotations store as normalized shorts where rounding to them turns them by at most this
+        each joint stores at the coarsest level whose rounding turns or moves it by at most this
         (None: float32 only)."""
         self.p = problem
         self.path = path
@@ -411,6 +534,7 @@ class _Channel:
         self.tol = tol
         src = problem.rot if path == "rotation" else problem.tr
         self.src = src
+        self.at_keys = problem.at_key_times(src, path)  # what a key on each frame stores
         T, J, C = src.shape
         self.C = C
         # the node's value where a joint has no track: frame 0's, as float32's shortest decimal
@@ -421,26 +545,73 @@ class _Channel:
         else:
             dev = np.linalg.norm(src - src[:1], axis=-1).max(axis=0)
         self.on = dev > tol
-        self.shorts = np.zeros(J, dtype=bool)
-        self.stored_f32 = _f32(src)
-        self.stored_short = None
-        if path == "rotation":
-            self.short_ints = unit_shorts(src)
-            self.stored_short = short_values(self.short_ints)
-            if short_tol is not None:
-                self.shorts = _rotation_error(self.stored_short, src).max(axis=0) <= short_tol
-        self.S = np.where(self.shorts[None, :, None], self.stored_short, self.stored_f32) if path == "rotation" \
-            else self.stored_f32
+        self.levels = _Levels(path, interpolation, problem.meshopt, problem.fps)
+        self.level = np.full(J, self.levels.top)
+        self.S = np.empty((T, J, C))
+        self.rows: list = [None] * J
+        self._choose_levels(short_tol)
         self.keys = np.zeros((T, J), dtype=bool)
         self.keys[0, self.on] = True
         self.keys[-1, self.on] = True
         self.IN = np.zeros((T, J, C))
         self.OUT = np.zeros((T, J, C))
 
+    @property
+    def shorts(self) -> np.ndarray:
+        """``(J,)``: which joints store below float32 (shorts, or through a meshopt filter)."""
+        return self.level < self.levels.top
+
+    def _set(self, cols, level: int) -> np.ndarray:
+        """Store joints ``cols`` at ``level`` where they fit; returns which did."""
+        values, rows, fits = self.levels.store(self.at_keys[:, cols], level)
+        for k, j in enumerate(cols):
+            if fits[k]:
+                self.level[j] = level
+                self.S[:, j] = values[:, k]
+                self.rows[j] = None if rows is None else rows[:, k]
+        return fits
+
+    def _errors_of(self, values, cols) -> np.ndarray:
+        src = self.at_keys[:, cols]
+        if self.path == "rotation":
+            return _rotation_error(values, src).max(axis=0)
+        return np.linalg.norm(values - src, axis=-1).max(axis=0)
+
+    def _choose_levels(self, short_tol) -> None:
+        """Per joint, the coarsest level whose rounding stays within ``short_tol`` (a search
+        over levels: coarser levels round further)."""
+        J = self.src.shape[1]
+        self._set(np.arange(J), self.levels.top)
+        if short_tol is None or self.levels.top == 0:
+            return
+        lo = np.zeros(J, dtype=np.int64)
+        hi = np.full(J, self.levels.top)
+        while (lo < hi).any():
+            mid = (lo + hi) // 2
+            for m in np.unique(mid[lo < hi]):
+                cols = np.nonzero((mid == m) & (lo < hi))[0]
+                values, _, fits = self.levels.store(self.at_keys[:, cols], int(m))
+                ok = fits & (self._errors_of(values, cols) <= short_tol[cols])
+                hi[cols[ok]] = m
+                lo[cols[~ok]] = m + 1
+        for m in np.unique(lo):
+            if m < self.levels.top:
+                self._set(np.nonzero(lo == m)[0], int(m))
+
+    def refine(self, joints) -> np.ndarray:
+        """Store these joints one level finer (the next level they fit); returns those that
+        could be (not already float32)."""
+        done = []
+        for j in np.atleast_1d(joints):
+            for level in range(int(self.level[j]) + 1, self.levels.top + 1):
+                if self._set(np.array([j]), level)[0]:
+                    done.append(j)
+                    break
+        return np.array(done, dtype=np.int64)
+
     def use_float32(self, joints) -> None:
-        """Store these joints' rotations as float32 from now on (their shorts were too coarse)."""
-        self.shorts[joints] = False
-        self.S[:, joints] = self.stored_f32[:, joints]
+        """Store these joints as float32 from now on."""
+        self._set(np.atleast_1d(joints), self.levels.top)
 
     def fit_tangents(self, cols=None) -> None:
         """Per segment between keys, the out- and in-tangent that fit the source frames inside
@@ -490,16 +661,21 @@ class _Channel:
             b2 = np.bincount(seg, s3 * r, n)[sid] + lam * d
             OUT[sa, sj, c] = (A22[sid] * b1 - A12[sid] * b2) / det[sid] / td
             IN[sb, sj, c] = (A11[sid] * b2 - A12[sid] * b1) / det[sid] / td
-        if self.path == "rotation":
-            # a tangent outside [-1, 1] cannot be a normalized short
-            big = (np.abs(IN).max(axis=(0, 2)) > 1.0) | (np.abs(OUT).max(axis=(0, 2)) > 1.0)
-            if (big & self.shorts[cols]).any():
-                self.use_float32(cols[big & self.shorts[cols]])
-        IN, OUT = _f32(IN), _f32(OUT)
-        sh = self.shorts[cols]
-        if sh.any():
-            IN[:, sh] = short_values(short_quantize(IN[:, sh]))
-            OUT[:, sh] = short_values(short_quantize(OUT[:, sh]))
+        # stored at each joint's level; where they do not fit it (a short holds [-1, 1], fixed
+        # point 24 bits), the joint's values and tangents go one level finer
+        pending = np.arange(cols.size)
+        while pending.size:
+            failed = []
+            for m in np.unique(self.level[cols[pending]]):
+                k = pending[self.level[cols[pending]] == m]
+                tin, ok_in = self.levels.store_tangents(IN[:, k], int(m))
+                tout, ok_out = self.levels.store_tangents(OUT[:, k], int(m))
+                ok = ok_in & ok_out
+                IN[:, k[ok]] = tin[:, ok]
+                OUT[:, k[ok]] = tout[:, ok]
+                failed.append(k[~ok])
+            pending = np.concatenate(failed)
+            self.refine(cols[pending])  # float32 always fits
         self.IN[:, cols] = IN
         self.OUT[:, cols] = OUT
 
@@ -548,9 +724,31 @@ class _Channel:
         self.keys[0, new] = self.keys[-1, new] = True
         self.keys[frames, joints] = True
 
+    def free_frames(self, t: np.ndarray, j: np.ndarray):
+        """For bad samples (frame t, joint j): the frame whose key would split the interval that
+        samples t, and whether there is one. An unkeyed frame is its own; a keyed frame whose
+        key sits off its sample time (a coarse time grid) is sampled between its key and the
+        neighbour's on the other side, which is the one to key if it is not yet."""
+        keyed = self.keys[t, j]
+        side = self.p.key_side[t]
+        f = np.clip(np.where(keyed, t + side, t), 0, self.keys.shape[0] - 1)
+        ok = ~keyed | ((side != 0) & ~self.keys[f, j])
+        return f, ok
+
+    def free_map(self):
+        """`free_frames` for every (frame, joint): ``(T, J)`` whether a key can help there, and
+        the frame to key."""
+        T = self.keys.shape[0]
+        idx = np.arange(T)
+        nb = np.clip(idx + self.p.key_side, 0, T - 1)
+        free = ~self.keys | ((self.p.key_side != 0)[:, None] & ~self.keys[nb])
+        return free, np.where(self.keys, nb[:, None], idx[:, None])
+
     def split(self) -> None:
         """Add keys until every joint's own channel error is within its tolerance: each round
-        keys the worst frame of every segment that breaks it, on the joints still breaking it."""
+        keys the worst frame of every segment that breaks it, on the joints still breaking it;
+        a joint off at a frame no key can help stores finer (or, at float32, is left to the
+        whole-skeleton check)."""
         active = np.nonzero(self.on)[0]
         for _ in range(_MAX_SPLITS):
             if active.size == 0:
@@ -562,21 +760,22 @@ class _Channel:
             active, bad, err = active[still], bad[:, still], err[:, still]
             if active.size == 0:
                 return
-            at_key = (bad & self.keys[:, active]).any(axis=0)
-            if at_key.any():  # the stored value itself is off: store float32 there
-                self.use_float32(active[at_key])
-                continue
-            self.add_worst(active, bad, err)
+            t, j = np.nonzero(bad)
+            f, ok = self.free_frames(t, active[j])
+            if ok.any():
+                ff, jj, _ = _worst_per_segment(self.keys[:, active], f[ok], j[ok], err[t[ok], j[ok]])
+                self.keys[ff, active[jj]] = True
+            stuck = np.zeros(active.size, dtype=bool)
+            stuck[j[~ok]] = True
+            if stuck.any():  # the stored value itself is off: store it finer
+                done = self.refine(active[stuck])
+                active = active[~(stuck & ~np.isin(active, done))]
         raise AssertionError("key splitting did not converge")  # every frame a key always passes
-
-    def add_worst(self, cols, bad, err) -> None:
-        t, j = np.nonzero(bad)
-        t, j, _ = _worst_per_segment(self.keys[:, cols], t, j, err[t, j])
-        self.keys[t, cols[j]] = True
 
     def tracks(self) -> list[Track]:
         out = []
         S = self.S
+        p = self.p
         cubic = self.interpolation == CUBICSPLINE
         for j in np.nonzero(self.on)[0]:
             frames = np.nonzero(self.keys[:, j])[0]
@@ -586,14 +785,18 @@ class _Channel:
             if cubic:
                 tin[0] = 0.0
                 tout[-1] = 0.0
-            shorts = None
-            if self.path == "rotation" and self.shorts[j]:
-                shorts = self.short_ints[frames, j]
-                if cubic:
-                    shorts = np.stack([short_quantize(tin.astype(np.float64)), shorts,
-                                       short_quantize(tout.astype(np.float64))], axis=1)
-            out.append(Track(int(j), self.path, self.interpolation, self.p.key_times[frames].astype(np.float32),
-                             values, tin, tout, shorts))
+            level = int(self.level[j])
+            kind = self.levels.kinds[level][0]
+            rows = None if self.rows[j] is None else self.rows[j][frames]
+            if cubic and rows is not None:  # in-tangent, value, out-tangent per key
+                rows = np.stack([self.levels.tangent_rows(tin, level), rows, self.levels.tangent_rows(tout, level)], axis=1)
+            shorts = rows if kind == "short" else None
+            encoded = rows if kind in ("quat", "exp") else None
+            times = p.key_times[frames].astype(np.float32)
+            times_encoded = None if p.time_exponent is None else \
+                meshopt_filters.exp_encode(times.astype(np.float64), -p.time_exponent)
+            out.append(Track(int(j), self.path, self.interpolation, times, values, tin, tout, shorts,
+                             self.levels.filter(level), encoded, times_encoded))
         return out
 
 
@@ -684,8 +887,13 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
         bad_t, bad_v = np.nonzero(worst > limit)
         if bad_t.size == 0:
             return e64, e32
-        ratio_r = np.where(rot.keys, -1.0, rot.all_errors(values[0]) / rot.tol[None, :])
-        ratio_t = np.where(tr.keys, -1.0, tr.all_errors(values[1]) / np.maximum(tr.tol[None, :], 1e-300))
+        # a channel already keyed on the frame, or hardly off there (a still channel's node value
+        # rounds to float32), cannot help
+        (free_r, key_r), (free_t, key_t) = rot.free_map(), tr.free_map()
+        ratio_r = np.where(free_r, rot.all_errors(values[0]) / rot.tol[None, :], -1.0)
+        ratio_t = np.where(free_t, tr.all_errors(values[1]) / np.maximum(tr.tol[None, :], 1e-300), -1.0)
+        ratio_r[ratio_r <= _NEGLIGIBLE] = -1.0
+        ratio_t[ratio_t <= _NEGLIGIBLE] = -1.0
         anc = p.ancestors[p.vertex_joint[bad_v]]  # (M, J)
         cand_r = np.where(anc, ratio_r[bad_t], -1.0)
         cand_t = np.where(anc, ratio_t[bad_t], -1.0)
@@ -694,20 +902,32 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
         bt = cand_t[np.arange(bad_t.size), jt]
         stuck = (br < 0) & (bt < 0)
         if stuck.all():
-            # every channel above is keyed on those frames: the stored values themselves are off
-            joints = np.nonzero(anc[stuck].any(axis=0) & rot.shorts)[0]
-            if joints.size == 0:
+            # every channel above is keyed on those frames: the stored values themselves are off;
+            # per point, the channel above it whose stored error is the largest share of its
+            # tolerance (and that can store finer) goes one level finer
+            full_r = rot.all_errors(values[0]) / rot.tol[None, :]
+            full_t = tr.all_errors(values[1]) / np.maximum(tr.tol[None, :], 1e-300)
+            cand_r = np.where(anc & rot.shorts[None, :] & rot.on[None, :] & (full_r[bad_t] > _NEGLIGIBLE), full_r[bad_t], -1.0)
+            cand_t = np.where(anc & tr.shorts[None, :] & tr.on[None, :] & (full_t[bad_t] > _NEGLIGIBLE), full_t[bad_t], -1.0)
+            jr, jt = cand_r.argmax(axis=1), cand_t.argmax(axis=1)
+            br = cand_r[np.arange(bad_t.size), jr]
+            bt = cand_t[np.arange(bad_t.size), jt]
+            if ((br < 0) & (bt < 0)).all():
                 raise InvalidParameterError(
                     f"a bound of {p.bound * 1000:g} mm is below what float32 keys can hold for this clip "
                     f"({worst.max() * 1000:.3g} mm with every frame a key at {p.vertex_names[bad_v[0]]}); use a larger bound")
-            rot.use_float32(joints)
+            pick_r = (br >= bt) & (br >= 0)
+            pick_t = ~pick_r & (bt >= 0)
+            rot.refine(np.unique(jr[pick_r]))
+            tr.refine(np.unique(jt[pick_t]))
             rot.fit_tangents()
+            tr.fit_tangents()
             continue
         use_r = ~stuck & (br >= bt)
         use_t = ~stuck & ~use_r
         over = worst[bad_t, bad_v]
-        for ch, use, j in ((rot, use_r, jr), (tr, use_t, jt)):
-            t, jj, o = _worst_per_segment(ch.keys, bad_t[use], j[use], over[use])
+        for ch, use, j, at in ((rot, use_r, jr, key_r), (tr, use_t, jt, key_t)):
+            t, jj, o = _worst_per_segment(ch.keys, at[bad_t[use], j[use]], j[use], over[use])
             ch.add_keys(t, jj)
         rot.fit_tangents()
         tr.fit_tangents()
@@ -715,7 +935,8 @@ def _repair(problem: _Problem, rot: _Channel, tr: _Channel):
 
 
 def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, shell_mm: float = ACL_SHELL_MM,
-                share: float = _SHARE, short_share: float = _SHORT_SHARE) -> EngineKeys:
+                share: float = _SHARE, short_share: float = _SHORT_SHARE, meshopt: bool = False,
+                time_exponent: int | None = None) -> EngineKeys:
     """Keys for an engine that plays ``clip`` within ``max_error_mm`` (see the module docstring).
 
     Args:
@@ -724,8 +945,14 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
         share: each joint's own channels may be off by this times the bound (per unit of lever
             for rotations) before the whole-skeleton check, which then adds keys wherever the
             chain adds up to more than the bound (default 2; measured best of 0.35 to 8).
-        short_share: rotations store as normalized shorts where rounding them moves no point
-            by more than this times the bound (default 0.75; measured best of 0.1 to 3).
+        short_share: each channel stores at the coarsest level (normalized shorts, or a meshopt
+            filter's precision) whose rounding moves no point by more than this times the bound
+            (default 0.75; measured best of 0.1 to 3); where the check then finds a key off,
+            its channel stores finer.
+        meshopt: keys for a file compressed with EXT_meshopt_compression: values through its
+            quaternion and exponential filters at the precision each track needs, key times as
+            fixed-point numbers (`Track.filter`, `Track.encoded`, `Track.times_encoded`); every
+            value as the filter's decoding gives it.
     """
     interpolation = str(interpolation).upper()
     if interpolation not in INTERPOLATIONS:
@@ -735,13 +962,13 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
             raise InvalidParameterError(f"{what} must be a positive number of millimetres, got {v!r}")
     if not (np.isfinite(share) and share > 0):
         raise InvalidParameterError(f"share must be a positive number, got {share!r}")
-    p = _Problem(clip, max_error_mm, shell_mm)
+    p = _Problem(clip, max_error_mm, shell_mm, meshopt=bool(meshopt), time_exponent=time_exponent)
     if p.T < 2:
         interpolation = LINEAR  # a cubic spline needs two keys
     tol_r = share * p.bound / p.levers
     tol_t = np.full(p.J, share * p.bound)
     rot = _Channel(p, "rotation", interpolation, tol_r, short_share * p.bound / p.levers)
-    tr = _Channel(p, "translation", interpolation, tol_t)
+    tr = _Channel(p, "translation", interpolation, tol_t, np.full(p.J, short_share * p.bound))
     if not rot.on.any() and not tr.on.any():
         # a still clip: one track keeps the animation's length (the root's rotation, two keys)
         rot.on[0] = True
@@ -758,18 +985,32 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
 
 def _key_dense_tracks(p: _Problem, rot: _Channel, tr: _Channel) -> bool:
     """Key every frame of the tracks where that is smaller: their key times are then one list
-    shared by all of them (4 bytes a frame once) instead of 4 bytes a key each. Returns whether
-    any track changed."""
+    shared by all of them instead of a list each. Sizes are the bytes as stored: raw for plain
+    files, meshopt's attribute codec for meshopt ones (`meshopt_filters.attribute_size`).
+    Returns whether any track changed."""
     cubic = rot.interpolation == CUBICSPLINE
+    if p.meshopt:
+        times = meshopt_filters.exp_encode(p.key_times, -p.time_exponent)
+        size = meshopt_filters.attribute_size
+        shared = size(times)
+    else:
+        shared = 4 * p.T
     tracks = []  # (bytes saved by going dense, channel, joint)
     for ch in (rot, tr):
         for j in np.nonzero(ch.on)[0]:
-            per = ch.C * (2 if ch.shorts[j] else 4) * (3 if cubic else 1)
-            k = int(ch.keys[:, j].sum())
-            tracks.append((4 * k - per * (p.T - k), ch, j))
+            keys = ch.keys[:, j]
+            k = int(keys.sum())
+            if p.meshopt:
+                rows = ch.rows[j] if ch.rows[j] is not None else ch.S[:, j].astype(np.float32)
+                per_key = 3 if cubic else 1  # tangents: about as many bytes again each
+                gain = per_key * (size(rows[keys]) - size(rows)) + size(times[keys])
+            else:
+                per = ch.C * (2 if ch.shorts[j] else 4) * (3 if cubic else 1)
+                gain = 4 * k - per * (p.T - k)
+            tracks.append((gain, ch, j))
     gain = [t for t in tracks if t[0] > 0]
     already = any(int(ch.keys[:, j].sum()) == p.T for _, ch, j in tracks)
-    if not gain or (not already and sum(g for g, _, _ in gain) <= 4 * p.T):
+    if not gain or (not already and sum(g for g, _, _ in gain) <= shared):
         return False
     for _, ch, j in gain:
         ch.keys[:, j] = True

@@ -105,7 +105,10 @@ class _Buffer:
         self.size += len(data)
         return offset
 
-    def view(self, array: np.ndarray, target: int | None = None, animation: bool = False) -> int:
+    def view(self, array: np.ndarray, target: int | None = None, animation: bool = False,
+             filter: str | None = None) -> int:
+        """A view of ``array``'s rows; with meshopt, compressed (``filter``: the meshopt filter
+        whose decoding of these rows is the view's data)."""
         data = array.tobytes()
         if self.meshopt is not None:
             if target == _ELEMENT_ARRAY_BUFFER:
@@ -115,10 +118,12 @@ class _Buffer:
                 rows, mode = array.reshape(array.shape[0], -1), "ATTRIBUTES"
                 packed = self.meshopt.encode_gltf_buffer(rows, mode)
             self.fallback += (-self.fallback) % 4
+            ext = {"buffer": 0, "byteOffset": self._append(packed), "byteLength": len(packed),
+                   "byteStride": rows.nbytes // rows.shape[0], "count": rows.shape[0], "mode": mode}
+            if filter is not None:
+                ext["filter"] = filter
             v = {"buffer": 1, "byteOffset": self.fallback, "byteLength": len(data),
-                 "extensions": {"EXT_meshopt_compression": {
-                     "buffer": 0, "byteOffset": self._append(packed), "byteLength": len(packed),
-                     "byteStride": rows.nbytes // rows.shape[0], "count": rows.shape[0], "mode": mode}}}
+                 "extensions": {"EXT_meshopt_compression": ext}}
             self.fallback += len(data)
             stored = len(packed)
         else:
@@ -146,24 +151,26 @@ class _Buffer:
         return len(self.accessors) - 1
 
     def packed_accessors(self, specs: list[tuple]) -> int:
-        """Accessors for ``specs`` ``(array, component, width, normalized, bounds)``, in order, the
-        arrays of one component type and width sharing one view (fewer views: less JSON, longer
-        runs for meshopt). Returns the index of the first."""
+        """Accessors for ``specs`` ``(rows, values, component, width, normalized, bounds, filter)``,
+        in order: ``rows`` as stored, ``values`` what they read as (for min and max; they differ
+        through a meshopt filter). The rows of one component type, width and filter share one
+        view (fewer views: less JSON, longer runs for meshopt). Returns the index of the first."""
         first = len(self.accessors)
         groups: dict[tuple, list[int]] = {}
-        for i, (_, comp, width, _, _) in enumerate(specs):
-            groups.setdefault((comp, width), []).append(i)
+        for i, (rows, _, comp, width, _, _, filt) in enumerate(specs):
+            groups.setdefault((comp, width, filt, rows.shape[1]), []).append(i)
         placed = {}
-        for (comp, width), members in groups.items():
-            arrays = [np.ascontiguousarray(specs[i][0]).reshape(-1, width) for i in members]
-            view = self.view(np.concatenate(arrays), animation=True)
+        for (comp, width, filt, _), members in groups.items():
+            arrays = [np.ascontiguousarray(specs[i][0]) for i in members]
+            rows = np.concatenate(arrays)
+            view = self.view(rows, animation=True, filter=filt)
             offset = 0
             for i, a in zip(members, arrays):
                 placed[i] = (view, offset)
                 offset += a.nbytes
-        for i, (array, comp, width, normalized, bounds) in enumerate(specs):
+        for i, (rows, values, comp, width, normalized, bounds, _) in enumerate(specs):
             view, offset = placed[i]
-            a = np.ascontiguousarray(array).reshape(-1, width)
+            a = np.ascontiguousarray(values).reshape(-1, width)
             acc = {"bufferView": view, "componentType": comp, "count": int(a.shape[0]), "type": _TYPES[width]}
             if offset:
                 acc["byteOffset"] = offset
@@ -312,23 +319,37 @@ def gltf_document(keys: EngineKeys, name: str, offsets_m: np.ndarray, meshopt: b
     samplers, channels, specs = [], [], []
     inputs: dict[bytes, int] = {}
     for track in keys.tracks:
+        if track.filter is not None and not meshopt:
+            raise InvalidParameterError("these keys were made for EXT_meshopt_compression (engine_keys(..., meshopt=True)): "
+                                        "write them with meshopt=True")
         tb = track.times.astype(np.float32)
         if tb.tobytes() not in inputs:
             inputs[tb.tobytes()] = len(specs)
-            specs.append((tb, _FLOAT, 1, False, True))
-        C = track.values.shape[1]
-        if track.interpolation == CUBICSPLINE:
-            if track.shorts is not None:
-                out = track.shorts  # (K, 3, C): in-tangent, value, out-tangent
+            if track.times_encoded is not None and meshopt:
+                specs.append((track.times_encoded.reshape(-1, 1), tb, _FLOAT, 1, False, True, "EXPONENTIAL"))
             else:
-                out = np.stack([track.in_tangents, track.values, track.out_tangents], axis=1).astype(np.float32)
-        else:
-            out = track.shorts if track.shorts is not None else track.values.astype(np.float32)
+                specs.append((tb.reshape(-1, 1), tb, _FLOAT, 1, False, True, None))
+        C = track.values.shape[1]
+        cubic = track.interpolation == CUBICSPLINE
         output = len(specs)
-        if track.shorts is not None:
-            specs.append((out.astype(np.int16), _SHORT, C, True, False))
+        # one row a key: meshopt's attribute codec codes each byte against the previous key's
+        # (a CUBICSPLINE key's in-tangent, value and out-tangent side by side, so that each
+        # is coded against its own kind)
+        if track.filter is not None:
+            rows = track.encoded.reshape(track.key_count, -1)
+            if track.filter == "QUATERNION":
+                specs.append((rows, rows, _SHORT, C, True, False, track.filter))
+            else:
+                specs.append((rows, rows, _FLOAT, C, False, False, track.filter))
+        elif track.shorts is not None:
+            out = track.shorts.reshape(track.key_count, -1)  # CUBICSPLINE: in-tangent, value, out-tangent
+            specs.append((out.astype(np.int16), out, _SHORT, C, True, False, None))
         else:
-            specs.append((out.astype(np.float32), _FLOAT, C, False, False))
+            if cubic:
+                out = np.stack([track.in_tangents, track.values, track.out_tangents], axis=1).astype(np.float32)
+            else:
+                out = track.values.astype(np.float32)
+            specs.append((out.reshape(track.key_count, -1), out, _FLOAT, C, False, False, None))
         samplers.append({"input": inputs[tb.tobytes()], "output": output, "interpolation": track.interpolation})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": track.joint, "path": track.path}})
     first = buf.packed_accessors(specs)
@@ -402,7 +423,7 @@ def export_clip(clip, path, max_error_mm: float = 0.1, interpolation: str = "aut
     name = clip.name or "clip"
     best, tried = None, {}
     for kind in kinds:
-        keys = engine_keys(clip, max_error_mm, kind, shell_mm)
+        keys = engine_keys(clip, max_error_mm, kind, shell_mm, meshopt=meshopt)
         data, anim = gltf_bytes(keys, name, offsets, binary, meshopt)
         tried[keys.interpolation] = len(data)
         if best is None or len(data) < len(best[1]):
