@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from conftest import DATA
-from mocodec.codec import quat
+from mocodec.codec import meshopt_filters, quat
 from mocodec.codec.clip import Clip
 from mocodec.codec.engine import (CUBICSPLINE, LINEAR, SHORT_SCALE, _hermite, _slerp_flat, engine_error, engine_keys,
                                   evaluate_tracks, raw_keys, unit_shorts)
@@ -67,6 +67,100 @@ def test_unit_shorts_are_unit_enough_for_the_validator():
     assert np.abs(v - q).max() <= 1.0 * SHORT_SCALE + 1e-12
 
 
+# -- meshopt's filters, as the spec defines them -----------------------------------------------------
+
+try:
+    import meshopt
+except ImportError:
+    meshopt = None
+needs_meshopt = pytest.mark.skipif(meshopt is None, reason="the meshopt package is not installed")
+
+
+def _quats(n=4000, seed=5):
+    rng = np.random.default_rng(seed)
+    near = Rotation.from_rotvec(rng.normal(scale=0.01, size=(n // 2, 3))).as_quat()  # near the identity
+    return np.concatenate([Rotation.random(n - n // 2, random_state=seed).as_quat(), near])
+
+
+def _scalar_quat_decode(enc):
+    """meshoptimizer's scalar quaternion decoder, its float32 operations in its order, rounding halves away
+    from zero (written from its source, to show that our encodings decode alike there)."""
+    f = np.float32
+    e = enc.astype(np.int32)
+    s = (e[:, 3] | 3).astype(f)
+    x, y, z = (e[:, k].astype(f) for k in range(3))
+    ws = s * s
+    ww = ((ws * f(2) - x * x) - y * y) - z * z
+    w = np.sqrt(np.maximum(ww, f(0)))
+    ss = f(32767.0 / np.sqrt(2.0)) / s
+    out = [np.trunc(v * ss + np.where(v >= 0, f(0.5), f(-0.5))) for v in (x, y, z)] + [np.trunc(w * ss + f(0.5))]
+    qc = e[:, 3] & 3
+    res = np.empty((len(e), 4), dtype=np.int16)
+    rows = np.arange(len(e))
+    for k, v in zip((1, 2, 3, 0), out):
+        res[rows, (qc + k) & 3] = v
+    return res
+
+
+def _simd_quat_decode(enc):
+    """Its SIMD decoders' order (w from s*(s+s) minus x*x + (y*y + z*z)), rounding halves to even."""
+    f = np.float32
+    e = enc.astype(np.int32)
+    s = (e[:, 3] | 3).astype(f)
+    x, y, z = (e[:, k].astype(f) for k in range(3))
+    ww = s * (s + s) - (x * x + (y * y + z * z))
+    w = np.sqrt(np.maximum(ww, f(0)))
+    ss = f(32767.0 / np.sqrt(2.0)) / s
+    out = [np.rint(v * ss) for v in (x, y, z, w)]
+    qc = e[:, 3] & 3
+    res = np.empty((len(e), 4), dtype=np.int16)
+    rows = np.arange(len(e))
+    for k, v in zip((1, 2, 3, 0), out):
+        res[rows, (qc + k) & 3] = v
+    return res
+
+
+@pytest.mark.parametrize("bits", [4, 8, 12, 14, 16])
+def test_quaternion_filter_decodes_alike_in_every_float32_decoder(bits):
+    q = _quats()
+    enc, robust = meshopt_filters.quat_encode(q, bits)
+    # a few within 0.01 of the identity have no tie-free encoding near them at 16 bits: a track
+    # holding one does not store at that level
+    assert robust.mean() > 0.99 and (bits < 16 or not robust.all())
+    ours = meshopt_filters.quat_decode(enc)
+    assert np.array_equal(ours[robust], _scalar_quat_decode(enc)[robust])
+    assert np.array_equal(ours[robust], _simd_quat_decode(enc)[robust])
+    # and near the rounded encoding: within a step on each component but for a few near the
+    # identity moved further along one axis (16 steps at most)
+    step = np.sqrt(0.5) / (2 ** (bits - 1) - 1) * 2 + 2 / 32767  # an angle, per step of a component
+    err = (Rotation.from_quat(ours.astype(np.float64)).inv() * Rotation.from_quat(q)).magnitude()
+    assert np.mean(err < 2 * step) > 0.99 and err.max() < 17 * step
+
+
+@needs_meshopt
+@pytest.mark.parametrize("bits", [4, 9, 16])
+def test_quaternion_filter_matches_meshoptimizer(bits):
+    enc, _ = meshopt_filters.quat_encode(_quats(), bits)
+    packed = meshopt.encode_gltf_buffer(enc, "ATTRIBUTES")
+    assert np.array_equal(meshopt.decode_gltf_buffer(packed, len(enc), 8, "ATTRIBUTES", "QUATERNION").view(np.int16),
+                          meshopt_filters.quat_decode(enc))
+
+
+@needs_meshopt
+def test_exponential_filter_and_attribute_size_match_meshoptimizer():
+    rng = np.random.default_rng(2)
+    v = np.cumsum(rng.normal(size=(777, 3)), axis=0)
+    enc = meshopt_filters.exp_encode(v, np.array([-10, -14, 0]))
+    packed = meshopt.encode_gltf_buffer(enc, "ATTRIBUTES")
+    got = meshopt.decode_gltf_buffer(packed, len(enc), 12, "ATTRIBUTES", "EXPONENTIAL").view(np.float32)
+    assert np.array_equal(got, meshopt_filters.exp_decode(enc))
+    assert np.abs(got - v).max() <= 0.5  # 2^0 on the last component
+    for rows in (enc, meshopt_filters.quat_encode(_quats(), 12)[0], rng.integers(0, 256, (33, 20), dtype=np.uint8),
+                 np.zeros((1, 4), np.float32), rng.normal(size=(5000, 4)).astype(np.float32)):
+        assert meshopt_filters.attribute_size(rows) == len(meshopt.encode_gltf_buffer(rows.reshape(len(rows), -1),
+                                                                                      "ATTRIBUTES"))
+
+
 # -- keys hold the bound --------------------------------------------------------------------------
 
 @needs_data
@@ -89,6 +183,30 @@ def test_engine_keys_hold_the_bound(interpolation, bound):
         frames = t.times.astype(np.float64) * clip.fps
         assert np.allclose(frames, np.round(frames), atol=1e-3)
         assert t.times[0] == 0 and round(float(t.times[-1]) * clip.fps) == clip.frame_count - 1
+
+
+@needs_data
+@pytest.mark.parametrize("interpolation", [LINEAR, CUBICSPLINE])
+@pytest.mark.parametrize("bound", [0.1, 1.0, 10.0])
+def test_meshopt_keys_hold_the_bound_as_their_filters_decode(interpolation, bound):
+    clip = _clip(HDM05, 240)
+    keys = engine_keys(clip, bound, interpolation, meshopt=True)
+    assert keys.reached_mm <= bound and keys.reached_float32_mm <= bound
+    rot, tr = evaluate_tracks(keys)
+    assert engine_error(clip, rot, tr).max() == pytest.approx(keys.reached_mm, rel=1e-9)
+    filters = set()
+    for t in keys.tracks:
+        filters.add(t.filter)
+        assert np.array_equal(meshopt_filters.exp_decode(t.times_encoded), t.times)
+        if t.filter == "QUATERNION":
+            assert np.array_equal((meshopt_filters.quat_decode(t.encoded) * SHORT_SCALE).astype(np.float32), t.values)
+        elif t.filter == "EXPONENTIAL":
+            got = meshopt_filters.exp_decode(t.encoded)
+            if interpolation == CUBICSPLINE:
+                assert np.array_equal(got, np.stack([t.in_tangents, t.values, t.out_tangents], axis=1))
+            else:
+                assert np.array_equal(got, t.values)
+    assert "EXPONENTIAL" in filters and (interpolation == CUBICSPLINE or "QUATERNION" in filters)
 
 
 @needs_data
@@ -151,6 +269,15 @@ def _accessor(doc, data, index):
     v = doc["bufferViews"][a["bufferView"]]
     dtype = _COMPONENTS[a["componentType"]]
     n = a["count"] * _WIDTH[a["type"]]
+    ext = v.get("extensions", {}).get("EXT_meshopt_compression")
+    if ext is not None:  # meshoptimizer's own decoder undoes the codec and the filter
+        src = data[ext.get("byteOffset", 0): ext.get("byteOffset", 0) + ext["byteLength"]]
+        view = meshopt.decode_gltf_buffer(src, ext["count"], ext["byteStride"], ext["mode"], ext.get("filter", "NONE"))
+        arr = np.frombuffer(view.tobytes(), dtype=dtype, count=n, offset=a.get("byteOffset", 0))
+        arr = arr.reshape(a["count"], _WIDTH[a["type"]])
+        if a.get("normalized"):
+            return (arr.astype(np.float64) * (1.0 / 32767)).astype(np.float32)
+        return arr
     arr = np.frombuffer(data, dtype=dtype, count=n, offset=v.get("byteOffset", 0) + a.get("byteOffset", 0))
     arr = arr.reshape(a["count"], _WIDTH[a["type"]])
     if a.get("normalized"):
@@ -206,12 +333,14 @@ def Slerp_rows(a, b, u):
 
 
 @needs_data
-@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+@pytest.mark.parametrize("suffix,compress", [(".glb", False), (".gltf", False), (".glb", True)])
 @pytest.mark.parametrize("interpolation", ["linear", "cubicspline"])
-def test_the_written_file_plays_within_the_bound(tmp_path, suffix, interpolation):
+def test_the_written_file_plays_within_the_bound(tmp_path, suffix, compress, interpolation):
+    if compress and meshopt is None:
+        pytest.skip("the meshopt package is not installed")
     clip = _clip(HDM05, 200)
     out = tmp_path / f"clip{suffix}"
-    result = export_clip(clip, out, 1.0, interpolation)
+    result = export_clip(clip, out, 1.0, interpolation, meshopt=compress)
     assert out.stat().st_size == result.file_bytes
     rot, tr = _motion_from_file(out, clip)
     err = engine_error(clip, rot, tr)

@@ -12,6 +12,7 @@ asserts that difference below 1e-12 m and three.js's error within the bound plus
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -68,10 +69,10 @@ def played(web, tmp_path_factory):
                 out = folder / f"{name}-{bound:g}mm-{interp}.glb"
                 jobs.append(((name, bound, interp), clip, export_clip(clip, out, bound, interp).keys, out))
         if MESHOPT:
-            for interp in INTERPOLATIONS:
-                out = folder / f"{name}-1mm-{interp}-meshopt.glb"
-                jobs.append(((name, 1.0, interp + "+meshopt"), clip,
-                             export_clip(clip, out, 1.0, interp, meshopt=True).keys, out))
+            for bound, interp in [(b, "linear") for b in BOUNDS] + [(1.0, "cubicspline")]:
+                out = folder / f"{name}-{bound:g}mm-{interp}-meshopt.glb"
+                jobs.append(((name, bound, interp + "+meshopt"), clip,
+                             export_clip(clip, out, bound, interp, meshopt=True).keys, out))
         raw = raw_keys(clip)
         out = folder / f"{name}-raw.glb"
         write_gltf(out, raw, clip.name, clip.skeleton.offsets * clip.unit.metres)
@@ -106,11 +107,36 @@ def test_three_js_plays_within_the_bound(played, name, bound, interp):
     assert err.max() == pytest.approx(keys.reached_mm, abs=1e-9)
 
 
+MESHOPT_CASES = [(b, "linear") for b in BOUNDS] + [(1.0, "cubicspline")]
+
+
 @needs_meshopt
-@pytest.mark.parametrize("interp", INTERPOLATIONS)
+@pytest.mark.parametrize("bound,interp", MESHOPT_CASES)
 @pytest.mark.parametrize("name", [c[0] for c in CLIPS])
-def test_three_js_plays_meshopt_files_within_the_bound(played, name, interp):
-    test_three_js_plays_within_the_bound(played, name, 1.0, interp + "+meshopt")
+def test_three_js_plays_meshopt_files_within_the_bound(played, name, bound, interp):
+    test_three_js_plays_within_the_bound(played, name, bound, interp + "+meshopt")
+
+
+def _node_name(name: str) -> str:
+    """The node name three.js's GLTFLoader gives (PropertyBinding.sanitizeNodeName)."""
+    return re.sub(r"[\[\].:/]", "", re.sub(r"\s", "_", name))
+
+
+@pytest.mark.parametrize("interp", [i + "+meshopt" for i in INTERPOLATIONS] + list(INTERPOLATIONS))
+@pytest.mark.parametrize("name", [c[0] for c in CLIPS])
+def test_three_js_reads_exactly_the_checked_keys(played, name, interp):
+    """The keyframes three.js holds after loading (meshopt's decoder run, filters undone, shorts
+    dequantized) are the exporter's, bit for bit: the values the bound was checked on."""
+    if "meshopt" in interp and not MESHOPT:
+        pytest.skip("the meshopt package is not installed")
+    clip, keys, s = played[0][(name, 1.0, interp)]
+    assert len(s.tracks) == len(keys.tracks)
+    for t in keys.tracks:
+        prop = "quaternion" if t.path == "rotation" else "position"
+        times, values = s.tracks[f"{_node_name(keys.names[t.joint])}.{prop}"]
+        assert np.array_equal(times, t.times)
+        want = t.values if t.interpolation == "LINEAR" else np.stack([t.in_tangents, t.values, t.out_tangents], axis=1)
+        assert np.array_equal(values, want.astype(np.float32).reshape(-1)), f"{keys.names[t.joint]} {t.path}"
 
 
 @pytest.mark.parametrize("name", [c[0] for c in CLIPS])
@@ -130,6 +156,10 @@ def test_validator_finds_no_errors_or_warnings(played, web, tmp_path):
         out = tmp_path / (path.stem + ".gltf")
         export_clip(load_clip(path), out, bound, "auto")
         files.append(out)
+    # meshopt files once more with their views decoded: the validator cannot look inside them
+    for f in list(files):
+        if "meshopt" in f.name:
+            files.append(web.decompressed(f, tmp_path / f"{f.stem}-decoded.glb"))
     reports = web.validate(files)
     assert len(reports) == len(files)
     for r in reports:

@@ -19,6 +19,7 @@ import http.server
 import json
 import os
 import shutil
+import struct
 import subprocess
 import tempfile
 import threading
@@ -96,6 +97,7 @@ class Sampled:
     fps: float
     revision: str
     console_errors: list
+    tracks: dict | None = None  # "node.property" -> (times, values) float32, as three.js loaded them
 
     def of(self, node_indices) -> tuple[np.ndarray, np.ndarray]:
         """Matrices and positions of the given glTF nodes, in that order."""
@@ -148,8 +150,51 @@ def _parse(r: dict) -> Sampled:
     nodes = np.array(r["nodes"], dtype=np.int64)
     world = np.frombuffer(base64.b64decode(r["world"]), dtype="<f8").reshape(r["frames"], nodes.size, 12)
     matrices = np.swapaxes(world[..., :9].reshape(r["frames"], nodes.size, 3, 3), -1, -2)  # columns -> rows
+    tracks = {t["name"]: (np.frombuffer(base64.b64decode(t["times"]), dtype="<f4"),
+                          np.frombuffer(base64.b64decode(t["values"]), dtype="<f4")) for t in r.get("tracks", [])}
     return Sampled(r["file"], nodes, r["names"], np.ascontiguousarray(matrices), np.ascontiguousarray(world[..., 9:]),
-                   float(r["fps"]), r["revision"], r["console_errors"])
+                   float(r["fps"]), r["revision"], r["console_errors"], tracks)
+
+
+def decompressed(path: Path, out: Path) -> Path:
+    """A copy of a glTF file with every EXT_meshopt_compression view decoded (meshoptimizer's own
+    decoder, the ``meshopt`` package) into a plain buffer, so that the validator, which cannot
+    look inside compressed views, checks the data itself (unit rotations, time ranges)."""
+    import meshopt
+
+    from mocodec.formats.gltf import read_gltf
+
+    doc, data = read_gltf(path)
+    chunks, size = [], 0
+    for view in doc.get("bufferViews", []):
+        ext = view.pop("extensions", {}).pop("EXT_meshopt_compression", None)
+        if ext is None:
+            raw = data[view.get("byteOffset", 0): view.get("byteOffset", 0) + view["byteLength"]]
+        else:
+            src = data[ext.get("byteOffset", 0): ext.get("byteOffset", 0) + ext["byteLength"]]
+            raw = meshopt.decode_gltf_buffer(src, ext["count"], ext["byteStride"], ext["mode"],
+                                             ext.get("filter", "NONE")).tobytes()
+        pad = (-size) % 4
+        chunks.append(b"\0" * pad)
+        size += pad
+        view.update(buffer=0, byteOffset=size)
+        view.pop("extensions", None)
+        chunks.append(raw)
+        size += len(raw)
+    doc["buffers"] = [{"byteLength": size}]
+    for key in ("extensionsUsed", "extensionsRequired"):
+        if key in doc:
+            doc[key] = [e for e in doc[key] if e != "EXT_meshopt_compression"]
+            if not doc[key]:
+                del doc[key]
+    text = json.dumps(doc, separators=(",", ":")).encode()
+    text += b" " * ((-len(text)) % 4)
+    body = b"".join(chunks)
+    body += b"\0" * ((-len(body)) % 4)
+    out = Path(out)
+    out.write_bytes(struct.pack("<III", 0x46546C67, 2, 28 + len(text) + len(body)) + struct.pack("<II", len(text), 0x4E4F534A)
+                    + text + struct.pack("<II", len(body), 0x004E4942) + body)
+    return out
 
 
 def play_streams(module: Path, jobs: list[dict], timeout_s: float = 300.0) -> list[dict]:

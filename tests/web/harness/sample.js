@@ -3,7 +3,8 @@
 //
 // window.sampleFile(url, fps, frames) resolves to {ok, nodes: [glTF node indices], frames, fps,
 // names: [node names], world: base64 of Float64Array (frames, nodes, 12): the 3x3 linear part
-// column by column, then the position}, or {ok: false, error}. Without fps/frames, the
+// column by column, then the position, tracks: [{name, times, values: base64 of Float32Array}] of
+// the first animation as loaded}, or {ok: false, error}. Without fps/frames, the
 // animation's extras.mocodec (written by `mocodec export`) gives them; source frame k is at
 // k / fps seconds. Opened as sample.html?file=URL[&fps=HZ&frames=N], the page samples that file
 // and leaves the result in window.__mocodec. window.__ready is true once the module has loaded.
@@ -60,10 +61,18 @@ async function sample(url, fpsGiven, framesGiven) {
       out[o++] = e[12]; out[o++] = e[13]; out[o++] = e[14];
     }
   }
+  // the keyframes as three.js holds them after loading (meshopt decoded, shorts dequantized):
+  // the test compares them with the exporter's, bit for bit
+  const tracks = (gltf.animations[0]?.tracks ?? []).map((t) => ({
+    name: t.name,
+    times: base64(new Uint8Array(Float32Array.from(t.times).buffer)),
+    values: base64(new Uint8Array(Float32Array.from(t.values).buffer)),
+  }));
   return {
     ok: true, nodes, frames, fps, revision: THREE.REVISION,
     names: objects.map((obj) => obj.name),
     world: base64(new Uint8Array(out.buffer)),
+    tracks,
   };
 }
 
