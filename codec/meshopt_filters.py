@@ -35,6 +35,9 @@ EXPONENTIAL = "EXPONENTIAL"
 TIE_MARGIN = 0.02  # of a short: the least distance of a decoded value from a rounding tie
 _SQRT_HALF = np.sqrt(0.5)
 _NEIGHBOURS = np.array([(a, b, c) for a in (0, -1, 1) for b in (0, -1, 1) for c in (0, -1, 1)][1:], dtype=np.int64)
+# the rounded encoding and its neighbours: the decoder rounds again (to shorts), so the one whose
+# decoding is closest is often a neighbour, not the rounding itself
+_AROUND = np.vstack([np.zeros((1, 3), dtype=np.int64), _NEIGHBOURS])
 # near the identity the rebuilt component depends on the others' squares only, barely moved by a
 # step: further moves along one axis
 _FURTHER = np.array([tuple(d if k == axis else 0 for k in range(3)) for axis in range(3)
@@ -84,9 +87,9 @@ def quat_decode(enc: np.ndarray) -> np.ndarray:
 def quat_encode(q: np.ndarray, bits) -> tuple[np.ndarray, np.ndarray]:
     """Filter input ``(N, 4)`` int16 for unit quaternions ``q (N, 4)`` (x, y, z, w) at ``bits``
     (4 to 16, scalar or per element), and ``(N,)`` whether each element's decoding is the same in
-    every float32 decoder (see the module docstring): the rounded encoding where it is, else of
-    its neighbours (+-1 on each stored component) that are, the one whose decoding is closest
-    to ``q``; near the identity, where the rebuilt component hardly moves with a step of the
+    every float32 decoder (see the module docstring): of the rounded encoding and its neighbours
+    (+-1 on each stored component) that are, the one whose decoding (after the decoder's own
+    rounding to shorts) is closest to ``q``; near the identity, where the rebuilt component hardly moves with a step of the
     others, the closest of further moves along one axis (up to 16 steps)."""
     q = np.asarray(q, dtype=np.float64)
     N = q.shape[0]
@@ -100,9 +103,8 @@ def quat_encode(q: np.ndarray, bits) -> tuple[np.ndarray, np.ndarray]:
     base = np.clip(np.rint(scaled), -one[:, None], one[:, None]).astype(np.int64)
     tag = (one & ~3) | qc
     enc = np.concatenate([base, tag[:, None]], axis=1)
-    raw, ww = _quat_raw(enc)
-    robust = _robust(raw, ww)
-    for moves in (_NEIGHBOURS, _FURTHER):
+    robust = np.zeros(N, dtype=bool)
+    for moves in (_AROUND, _FURTHER):
         bad = np.nonzero(~robust)[0]
         if bad.size == 0:
             break
