@@ -46,6 +46,11 @@ _SHARE = 2.0  # each joint's share of the bound before the whole-skeleton check 
 _SHORT_SHARE = 0.75  # normalized shorts where their rounding moves no point by more than this of the bound
 _NEGLIGIBLE = 1e-3  # of a channel's tolerance: an error this small cannot be what breaks the bound
 _MAX_SPLITS = 64
+# meshopt key times: a grid of at least this many steps per frame (2^s per second), so that a key
+# sits at most 1/(2 * steps) of a frame off its frame and a key interval takes a byte or so to
+# delta-code; the finest grid where the bound cannot be held on it
+_TIME_STEPS = 16
+_SHARP = 0.5  # of the bound: how far a key off its frame may move a point before it sits on it
 _MAX_REPAIRS = 200
 
 
@@ -362,7 +367,7 @@ class _Problem:
     """The clip in metres, its reference world motion, levers and tolerances."""
 
     def __init__(self, clip, max_error_mm: float, shell_mm: float, meshopt: bool = False,
-                 time_exponent: int | None = None):
+                 time_exponent: int | None = None, sharp: bool = False):
         sk = clip.skeleton
         self.meshopt = meshopt
         self.clip = clip
@@ -378,17 +383,26 @@ class _Problem:
         self.es_parents = sk.end_site_parents
         self.es_offsets = sk.end_site_offsets * self.metres
         self.sample_times = np.arange(self.T) / self.fps
+        self.levers = self._levers()
         self.key_times = _f32(self.sample_times)
         self.time_exponent = None
         if meshopt:
             # key times as multiples of 2^-s (the exponential filter stores them exactly, and they
-            # delta-code far better than float32): by default s as large as 24-bit mantissas
-            # allow (the last frame's time rounds by at most what float32 rounds it by)
+            # delta-code far better than float32), s at most what 24-bit mantissas allow (None:
+            # that finest grid, where the last frame's time rounds by at most what float32
+            # rounds it by)
             last = self.sample_times[-1]
             finest = 24 if last <= 0 else min(24, int(np.floor(np.log2(((1 << 23) - 1) / last))))
             self.time_exponent = finest if time_exponent is None else min(int(time_exponent), finest)
-            self.key_times = np.rint(self.sample_times * 2.0 ** self.time_exponent) / 2.0 ** self.time_exponent
-        self.exact_times = self.time_exponent is None or time_exponent is None
+            # per frame: the grid's, or (``sharp``) the finest where the source turns so sharply
+            # that a key off its frame would be off by a share of the bound (each value carries
+            # its own exponent; a few finer ones cost a few bytes)
+            self.time_exponents = np.full(self.T, self.time_exponent, dtype=np.int64)
+            if sharp and self.time_exponent < finest:
+                self.time_exponents[self._sharp_frames(0.5 * self.fps / 2.0 ** self.time_exponent)] = finest
+            scale = np.exp2(self.time_exponents.astype(np.float64))
+            self.key_times = np.rint(self.sample_times * scale) / scale
+        self.exact_times = bool(np.array_equal(self.key_times, _f32(self.sample_times)))
         # per frame, where its key sits: -1 after its sample time (the sample lies in the interval
         # before the key), +1 before it, 0 on it
         self.key_side = np.zeros(self.T, dtype=np.int64) if self.exact_times else \
@@ -397,7 +411,6 @@ class _Problem:
         self.ref_m = np.moveaxis(matrix_columns(wr), (0, 1), (-2, -1))  # (T, J, 3, 3)
         self.ref_p = wp
         self.ref_end = wp[:, self.es_parents] + np.einsum("tjab,jb->tja", self.ref_m[:, self.es_parents], self.es_offsets)
-        self.levers = self._levers()
         # a vertex's joint: joints are themselves, end sites their parent
         self.vertex_joint = np.concatenate([np.arange(self.J), self.es_parents])
         self.vertex_names = list(sk.names) + [sk.names[p] + "/end" for p in self.es_parents]
@@ -409,16 +422,34 @@ class _Problem:
                 a = sk.parents[a]
         self.ancestors = anc
 
+    def _sharp_frames(self, offset: float) -> np.ndarray:
+        """Frames (and their neighbours) where a key ``offset`` frames off would move a point by
+        more than a tenth of the bound: the change of a channel's step from the frame before to
+        the frame after (times the lever for rotations), scaled by the offset."""
+        sharp = np.zeros(self.T, dtype=bool)
+        if self.T < 3:
+            return sharp
+        step = quat.mul(quat.conj(self.rot[:-1]), self.rot[1:])
+        turn = quat.angle(quat.mul(quat.conj(step[:-1]), step[1:])) * self.levers  # (T-2, J)
+        bend = np.linalg.norm(self.tr[2:] - 2.0 * self.tr[1:-1] + self.tr[:-2], axis=-1)
+        at = np.nonzero(np.maximum(turn, bend).max(axis=1) * offset > _SHARP * self.bound)[0] + 1
+        for d in (-1, 0, 1):
+            sharp[at + d] = True
+        return sharp
+
     def at_key_times(self, src: np.ndarray, path: str) -> np.ndarray:
-        """The source ``(T, J, C)`` at each frame's key time (keys on a coarse time grid sit up
-        to half a grid step off their frame: their values are the source's slerp or lerp between
-        the frames around that time)."""
+        """What a key on each frame stores ``(T, J, C)``, when keys on a coarse time grid sit a
+        little off their frames: the source extrapolated to the key's time along the interval
+        its frame is sampled in (from the frame before when the key is late, from the frame
+        after when it is early), so that a run of keys reproduces its frames to second order in
+        the offset (a lerp towards the other side would leave the offset times the second
+        difference)."""
         if self.exact_times or self.T < 2:
             return src
-        u = (self.key_times - self.sample_times) * self.fps  # within (-0.5, 0.5) frames
+        u = (self.key_times - self.sample_times) * self.fps  # a small fraction of a frame
         k = np.arange(self.T)
-        other = np.clip(np.where(u >= 0, k + 1, k - 1), 0, self.T - 1)
-        w = np.abs(u)[:, None, None]
+        other = np.clip(np.where(u >= 0, k - 1, k + 1), 0, self.T - 1)
+        w = -np.abs(u)[:, None, None]  # away from the other frame
         a, b = src, src[other]
         if path != "rotation":
             return a + (b - a) * w
@@ -794,7 +825,7 @@ class _Channel:
             encoded = rows if kind in ("quat", "exp") else None
             times = p.key_times[frames].astype(np.float32)
             times_encoded = None if p.time_exponent is None else \
-                meshopt_filters.exp_encode(times.astype(np.float64), -p.time_exponent)
+                meshopt_filters.exp_encode(times.astype(np.float64), -p.time_exponents[frames])
             out.append(Track(int(j), self.path, self.interpolation, times, values, tin, tout, shorts,
                              self.levels.filter(level), encoded, times_encoded))
         return out
@@ -953,6 +984,11 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
             quaternion and exponential filters at the precision each track needs, key times as
             fixed-point numbers (`Track.filter`, `Track.encoded`, `Track.times_encoded`); every
             value as the filter's decoding gives it.
+        time_exponent: meshopt key times are multiples of ``2**-time_exponent`` seconds
+            (default: a grid of at least 16 steps a frame where keys that little off their
+            frames hold the bound, else that grid with keys on the frames where the source turns
+            sharply, else the finest grid float32 times allow); a key off its frame stores the
+            source extrapolated to its time.
     """
     interpolation = str(interpolation).upper()
     if interpolation not in INTERPOLATIONS:
@@ -962,7 +998,22 @@ def engine_keys(clip, max_error_mm: float = 0.1, interpolation: str = LINEAR, sh
             raise InvalidParameterError(f"{what} must be a positive number of millimetres, got {v!r}")
     if not (np.isfinite(share) and share > 0):
         raise InvalidParameterError(f"share must be a positive number, got {share!r}")
-    p = _Problem(clip, max_error_mm, shell_mm, meshopt=bool(meshopt), time_exponent=time_exponent)
+    if not meshopt or time_exponent is not None:
+        return _engine_keys(clip, max_error_mm, interpolation, shell_mm, share, short_share, meshopt, time_exponent)
+    # keys a little off their frames; where they cannot hold the bound, on the frames where the
+    # source turns sharply; where even that cannot, on the finest grid
+    coarse = int(np.ceil(np.log2(max(clip.fps, 1.0) * _TIME_STEPS)))
+    for grid, sharp in ((coarse, False), (coarse, True)):
+        try:
+            return _engine_keys(clip, max_error_mm, interpolation, shell_mm, share, short_share, True, grid, sharp)
+        except InvalidParameterError:
+            pass
+    return _engine_keys(clip, max_error_mm, interpolation, shell_mm, share, short_share, True, None)
+
+
+def _engine_keys(clip, max_error_mm, interpolation, shell_mm, share, short_share, meshopt, time_exponent,
+                 sharp=False):
+    p = _Problem(clip, max_error_mm, shell_mm, meshopt=bool(meshopt), time_exponent=time_exponent, sharp=sharp)
     if p.T < 2:
         interpolation = LINEAR  # a cubic spline needs two keys
     tol_r = share * p.bound / p.levers
@@ -990,7 +1041,7 @@ def _key_dense_tracks(p: _Problem, rot: _Channel, tr: _Channel) -> bool:
     Returns whether any track changed."""
     cubic = rot.interpolation == CUBICSPLINE
     if p.meshopt:
-        times = meshopt_filters.exp_encode(p.key_times, -p.time_exponent)
+        times = meshopt_filters.exp_encode(p.key_times, -p.time_exponents)
         size = meshopt_filters.attribute_size
         shared = size(times)
     else:
