@@ -137,6 +137,39 @@ def test_quaternion_filter_decodes_alike_in_every_float32_decoder(bits):
     assert np.mean(err < 2 * step) > 0.99 and err.max() < 17 * step
 
 
+def _turn(shorts, q):
+    """Angle (radians) between decoded shorts and unit quaternions ``q``."""
+    d = shorts.astype(np.float64)
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    return 2 * np.arccos(np.minimum(np.abs(np.einsum("nk,nk->n", d, q)), 1.0))
+
+
+@pytest.mark.parametrize("bits", [8, 12, 16])
+def test_quaternion_filter_picks_the_closest_decoding_of_the_rounding_and_its_neighbours(bits):
+    q = _quats()
+    enc, robust = meshopt_filters.quat_encode(q, bits)
+    got = _turn(meshopt_filters.quat_decode(enc), q)
+    # the rounded encoding, written from the filter's definition (largest component left out, the
+    # others scaled by sqrt(2) and the K-bit 1.0, its index in the low bits of the fourth)
+    n = np.arange(len(q))
+    qc = np.argmax(np.abs(q), axis=1)
+    sign = np.where(q[n, qc] < 0, -1.0, 1.0)
+    one = 2 ** (bits - 1) - 1
+    rounded = np.rint(np.stack([q[n, (qc + k) % 4] for k in (1, 2, 3)], axis=1) * sign[:, None] * np.sqrt(2) * one)
+    tag = (one & ~3) | qc
+    beaten = 0
+    for move in [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]:
+        cand = np.column_stack([np.clip(rounded + move, -one, one), tag]).astype(np.int16)
+        raw, ww = meshopt_filters._quat_raw(cand)
+        fine = meshopt_filters._robust(raw, ww) & robust
+        turn = _turn(meshopt_filters.quat_decode(cand), q)
+        assert (got[fine] <= turn[fine] + 1e-12).all()
+        if move == (0, 0, 0):
+            beaten = int((got[fine] < turn[fine] - 1e-12).sum())
+    # the decoder's rounding to shorts makes a neighbour closer than the rounding itself, mostly at 16 bits
+    assert beaten > (len(q) // 10 if bits == 16 else 0)
+
+
 @needs_meshopt
 @pytest.mark.parametrize("bits", [4, 9, 16])
 def test_quaternion_filter_matches_meshoptimizer(bits):
@@ -207,6 +240,36 @@ def test_meshopt_keys_hold_the_bound_as_their_filters_decode(interpolation, boun
             else:
                 assert np.array_equal(got, t.values)
     assert "EXPONENTIAL" in filters and (interpolation == CUBICSPLINE or "QUATERNION" in filters)
+
+
+@needs_data
+def test_meshopt_key_times_sit_on_a_grid_of_16_steps_a_frame():
+    clip = _clip(HDM05, 240)  # 120 Hz: 2^11 steps a second
+    keys = engine_keys(clip, 1.0, LINEAR, meshopt=True)
+    assert keys.reached_mm <= 1.0
+    for t in keys.tracks:
+        v = t.times_encoded.astype(np.int64)
+        assert ((((v >> 24) ^ 0x80) - 0x80) == -11).all()
+        frames = np.rint(t.times.astype(np.float64) * clip.fps)
+        assert np.abs(t.times - frames / clip.fps).max() * clip.fps <= 0.5 * clip.fps / 2 ** 11 + 1e-9
+        assert (np.diff(t.times) > 0).all()
+    # off-frame keys cost no keys to speak of: the same bound on exact frame times
+    exact = engine_keys(clip, 1.0, LINEAR, meshopt=True, time_exponent=24)
+    assert keys.key_count <= 1.05 * exact.key_count
+
+
+@needs_data
+def test_meshopt_keys_on_sharp_turns_fall_back_to_finer_times():
+    # CMU 131_01's right thumb turns so fast that keys up to 1/34 of a frame off cannot hold 1 mm
+    clip = _clip(CMU_BVH, 200)
+    with pytest.raises(InvalidParameterError):
+        engine_keys(clip, 1.0, LINEAR, meshopt=True, time_exponent=11)
+    keys = engine_keys(clip, 1.0, LINEAR, meshopt=True)
+    assert keys.reached_mm <= 1.0 and keys.reached_float32_mm <= 1.0
+    exponents = np.concatenate([((t.times_encoded.astype(np.int64) >> 24) ^ 0x80) - 0x80 for t in keys.tracks])
+    assert (exponents < -11).any()
+    rot, tr = evaluate_tracks(keys)
+    assert engine_error(clip, rot, tr).max() == pytest.approx(keys.reached_mm, rel=1e-9)
 
 
 @needs_data
