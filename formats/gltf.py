@@ -15,9 +15,11 @@ What a file holds:
 
 ``.glb`` is one binary file; ``.gltf`` is JSON with its buffer embedded as a base64 data URI
 (one file, written atomically like every output, a third larger than ``.glb``). With ``meshopt``
-every buffer view is stored compressed by EXT_meshopt_compression (attribute and triangle modes,
-no lossy filter, so the engine decodes exactly the values that were checked); the extension is
-required, so engines without a meshopt decoder cannot read such a file.
+every buffer view is stored compressed by EXT_meshopt_compression (attribute and triangle modes),
+the animation through its quaternion and exponential filters at the precision each track's keys
+were made for (`codec.engine.engine_keys(..., meshopt=True)`), so the engine decodes exactly the
+values that were checked; the extension is required, so engines without a meshopt decoder cannot
+read such a file.
 """
 
 from __future__ import annotations
@@ -82,9 +84,9 @@ class Exported:
 
 class _Buffer:
     """The binary buffer, its views and accessors, built up in order. With ``meshopt``, every view
-    is stored compressed (EXT_meshopt_compression, attribute or triangle mode, no filter: lossless,
-    so the engine reads exactly the values that were checked) and points into a fallback buffer
-    that holds no data."""
+    is stored compressed (EXT_meshopt_compression, attribute or triangle mode; a view's filter is
+    the one whose decoding of its rows gives the values that were checked) and points into a
+    fallback buffer that holds no data."""
 
     def __init__(self, meshopt: bool = False):
         self.chunks: list[bytes] = []
@@ -411,8 +413,9 @@ def export_clip(clip, path, max_error_mm: float = 0.1, interpolation: str = "aut
     """Export ``clip`` to ``path`` (.glb or .gltf) so that an engine plays it within ``max_error_mm``.
 
     ``interpolation``: ``"linear"``, ``"cubicspline"`` or ``"auto"`` (both; the smaller file is
-    kept). ``meshopt``: compress the animation data with EXT_meshopt_compression (lossless here;
-    three.js, Babylon.js and gltfpack read it, not every engine does; needs ``mocodec[meshopt]``).
+    kept). ``meshopt``: compress the file with EXT_meshopt_compression, the keys made for its filters
+    (checked as its decoders decode them; three.js, Babylon.js and gltfpack read it, not every
+    engine does; needs ``mocodec[meshopt]``).
     """
     binary = _binary_for(path)
     choice = str(interpolation).lower()

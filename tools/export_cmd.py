@@ -108,8 +108,9 @@ def add_parser(sub) -> None:
                    help="glTF keyframe interpolation: linear (slerp/lerp), cubicspline (Hermite with tangents), "
                         "or auto: both, keeping the smaller file (default: auto)")
     p.add_argument("--meshopt", action="store_true",
-                   help="compress the buffer with EXT_meshopt_compression (lossless here: the engine reads exactly "
-                        "the checked keys): about a third smaller; three.js, Babylon.js and gltfpack read it, not every "
+                   help="compress the buffer with EXT_meshopt_compression, keys made for its quaternion and "
+                        "exponential filters (the bound is checked on what its decoders give): under half the "
+                        "animation bytes; three.js, Babylon.js and gltfpack read it, not every "
                         "engine does (default: off, core glTF 2.0 that every engine reads; needs pip install "
                         "'mocodec[meshopt]')")
     p.add_argument("--tier", type=int, default=None, metavar="K",
