@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import bisect
 import unicodedata
+import functools
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -21,14 +22,14 @@ import numpy as np
 from . import quat
 from .clip import Clip, nominal_rate
 from .errors import CorruptDataError, FormatError, InvalidClipError, InvalidParameterError
-from .lattice import dequantize_joint_major
+from .lattice import chart_scales, dequantize_joint_major
 from .layout import METADATA_MAX, decompress, uncoded_rotations, uncoded_translations, unpack_chunk, unpack_meta
 from .metrics import matrix_columns
 from .skeleton import Skeleton
 from .streams import join
 from .units import Unit
 
-__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "resolve_skeleton", "basis_matrix", "has_control_characters",
+__all__ = ["ClipDecoder", "read_meta", "read_skeleton", "resolve_skeleton", "make_skeleton", "basis_matrix", "has_control_characters",
            "MAX_FRAMES", "EXPANSION"]
 
 # chunk frames: a list indexed by chunk number, or a function of the chunk number
@@ -54,7 +55,7 @@ BASIS_TOLERANCE = 1e-3  # |norm - 1| of a chart basis quaternion (binary32 value
 def read_meta(frame: bytes, what: str, skeletons=None, dctx=None) -> dict:
     """SPEC 4: the fields of a metadata frame (zstd), its ``skeleton_ref`` resolved (4.1), every
     required field present. ``skeletons``: a mapping or a function from a ``skeleton_ref`` to
-    the skeleton's frame (None when there is none); ``dctx``: a decompressor with the file's
+    the skeleton's frame, its dict or its `Skeleton` (None when there is none); ``dctx``: a decompressor with the file's
     dictionary (SPEC 3.1). The fields' types and values are checked by `ClipDecoder`."""
     meta = unpack_meta(decompress(frame, f"{what} metadata", dctx, METADATA_MAX), what)
     resolve_skeleton(meta, what, skeletons)
@@ -75,7 +76,11 @@ def resolve_skeleton(meta: dict, what: str, skeletons=None) -> None:
             found = skeletons(ref) if callable(skeletons) else skeletons.get(ref)
         if found is None:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
-        meta["skeleton"] = found if isinstance(found, dict) else read_skeleton(found, f"{what}: skeleton {ref!r}")
+        meta["skeleton"] = found if isinstance(found, (dict, Skeleton)) else read_skeleton(found, f"{what}: skeleton {ref!r}")
+    missing = [k for k in REQUIRED if k not in meta]
+    if missing:
+        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
+    return meta
 
 
 def read_skeleton(frame: bytes, where: str) -> dict:
@@ -85,6 +90,12 @@ def read_skeleton(frame: bytes, where: str) -> dict:
     if not isinstance(skeleton, dict):
         raise FormatError(f"{where}: no skeleton in it")
     return skeleton
+
+
+def make_skeleton(frame: bytes, where: str) -> Skeleton:
+    """A shared skeleton's frame (SPEC 4.1) as a checked `Skeleton`, made once for every clip
+    that refers to it (a `ClipDecoder` takes it as it is)."""
+    return _skeleton(read_skeleton(frame, where), where)
 
 
 def _shown(value, width: int = 60) -> str:
@@ -231,7 +242,7 @@ class ClipDecoder:
     (frames per second), ``starts`` (first frame of each chunk), ``chunk_count``.
 
     ``skeletons`` resolves a ``skeleton_ref`` (SPEC 4.1): a mapping or a function from the ref
-    to the skeleton's zstd frame (or to its already read dict); ``dctx``: a zstd decompressor
+    to the skeleton's zstd frame (or to its already read dict or `Skeleton`); ``dctx``: a zstd decompressor
     with the file's dictionary (`layout.dictionary_decompressor`), or None; ``what`` names the
     clip in error messages (e.g. ``"walk.mch5: clip 'walk'"``); ``stored_bytes``: the bytes the
     clip stores (its metadata and chunk frames), which bounds how far it may expand (SPEC 7:
@@ -256,7 +267,8 @@ class ClipDecoder:
                 or not (np.isfinite(unit["metres"]) and unit["metres"] > 0)
                 or not isinstance(unit.get("guessed", False), bool)):
             f.fail("unit", 'an object {"name": a short string, "metres": a positive number, "guessed": true or false}')
-        self.skeleton = _skeleton(meta["skeleton"], what)
+        sk = meta["skeleton"]  # a shared skeleton comes checked and made already
+        self.skeleton = sk if isinstance(sk, Skeleton) else _skeleton(sk, what)
         sk = self.skeleton
         J = sk.joint_count
         if stored_bytes is not None and self.frame_count * J > EXPANSION * stored_bytes:
@@ -292,9 +304,9 @@ class ClipDecoder:
         if not isinstance(meta["residuals"], bool):
             f.fail("residuals", "true or false")
         _informative(f, J)
-        self.bases = np.broadcast_to(np.eye(3), (R, 3, 3)).copy()
-        for i, q in zip(bj, bq):
-            self.bases[i] = basis_matrix(q)
+        self.bases = np.repeat(_EYE3, R, axis=0)
+        if bj.size:
+            self.bases[bj] = basis_matrix(bq)
         self.meta = meta
         self.frame_time = frame_time
         self.unit = Unit(unit["name"], float(unit["metres"]))
@@ -302,6 +314,7 @@ class ClipDecoder:
         self.chunk_count = int(self.starts.size)
         self._starts = self.starts.tolist()
         self._cols = 3 * (R + P)
+        self._scale = None  # chart_scales, made on first use
 
     # -- 5. Chunk payload ----------------------------------------------------------------------
 
@@ -344,16 +357,13 @@ class ClipDecoder:
     def rows(self, c: int, frame: bytes, rows: Sequence[int]):
         """SPEC 6 for a few chunk-relative frames ``rows`` (increasing) of chunk c, without
         decoding the whole chunk (what a pose needs): rotations (m, J, 4), translations (m, J, 3)."""
-        rows = list(rows)
+        rows = tuple(rows)
         L, keys, refs, ks, rs = self._parse(c, frame, key_rows=rows[-1] + 1)
         if keys.size == L and _exact_in_float(ks, L):
             # 6.1: v_r = d_0 + sum over 1 <= j <= r of (r - j + 1) d_j: one product with integer
             # weights, exact in float64 for the same reason as the cumulative sums; only the
             # rows up to the last wanted frame were decoded
-            j = _RAMP[: ks.shape[0]] if ks.shape[0] <= _RAMP.shape[0] else np.arange(ks.shape[0], dtype=np.float64)[:, None]
-            weights = np.maximum(np.array(rows, dtype=np.float64) + 1.0 - j, 0.0)
-            weights[0] = 1.0
-            ints = ks.T @ weights  # (C, m)
+            ints = ks.T @ _weights(rows, ks.shape[0])  # (C, m)
         else:
             ints = np.ascontiguousarray(self._lattice_values(L, keys, ks, rs, c)[:, rows])
         return self._motion(ints, refs, None, continuous=False)  # pose() picks the hemisphere
@@ -387,8 +397,10 @@ class ClipDecoder:
         if R < self.const_rot.shape[0]:
             out_r[...] = self.const_rot
         if R:
+            if self._scale is None:
+                self._scale = chart_scales(self.rot_steps, self.bases)
             rot = dequantize_joint_major(self.rot_steps, refs.reshape(R, 3), ints[: 3 * R].reshape(R, 3, m), self.bases,
-                                         continuous)
+                                         continuous, self._scale)
             out_r[:, self.rot_joints] = rot.transpose(2, 0, 1)
         if P < self.const_tr.shape[0]:
             out_t[...] = self.const_tr
@@ -442,6 +454,13 @@ class ClipDecoder:
         """The decoded frames ``first:first + len(rotations)`` with the metadata's skeleton,
         frame_time and unit. Chunks are sign-continuous inside; whole chunks are flipped to
         continue their predecessor, so the Clip invariant holds without re-checking."""
+        self.continue_signs(rotations, first)
+        return Clip._trusted(self.skeleton, rotations, translations, self.frame_time, self.unit, name=name,
+                             unit_guessed=self.meta["unit"].get("guessed", False))
+
+    def continue_signs(self, rotations: np.ndarray, first: int = 0) -> None:
+        """Flip, in place, whole chunks of decoded frames ``first:first + len(rotations)`` (each
+        sign-continuous inside) so that each continues its predecessor."""
         count = rotations.shape[0]
         bounds = self.starts[(self.starts > first) & (self.starts < first + count)] - first
         if bounds.size:
@@ -450,8 +469,6 @@ class ClipDecoder:
             edges = np.concatenate([bounds, [count]])
             for p in np.nonzero(flips.any(axis=1))[0]:  # only the chunks that flip, per chunk
                 rotations[edges[p] : edges[p + 1], flips[p]] *= -1.0
-        return Clip._trusted(self.skeleton, rotations, translations, self.frame_time, self.unit, name=name,
-                             unit_guessed=self.meta["unit"].get("guessed", False))
 
     def pose(self, time: float, chunks: Chunks):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds from the
@@ -489,12 +506,39 @@ class ClipDecoder:
 
 def basis_matrix(q32: np.ndarray) -> np.ndarray:
     """SPEC 6.4: the chart basis ``B_j`` of a stored float32 quaternion (normalised in float64),
-    ``(3, 3)``; the encoder makes its bases with this too."""
+    ``(3, 3)``, or of several ``(n, 4)`` at once (``(n, 3, 3)``); the encoder makes its bases
+    with this too."""
     q = np.asarray(q32, dtype=np.float64)
-    return matrix_columns(q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]))
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    q = q / np.sqrt(x * x + y * y + z * z + w * w)[..., None]
+    if q.ndim == 1:
+        return matrix_columns(q)
+    # matrix_columns' entries for n quaternions in a few calls, the same operations in the same
+    # order (so the same bits): products of pairs, then 1 - 2 (a + b) or 2 (a - b), 2 (a + b)
+    p = (q[:, :, None] * q[:, None, :]).reshape(-1, 16)
+    return (_BASIS_ONE + _BASIS_TWO * (p[:, _BASIS_A] + _BASIS_SIGN * p[:, _BASIS_B])).reshape(-1, 3, 3)
 
 
-_RAMP = np.arange(1024, dtype=np.float64)[:, None]  # row indices of a chunk's key stream, as floats
+_EYE3 = np.eye(3)[None]
+
+# basis_matrix's entries, row by row: m = one + two * (p[a] + sign * p[b]) with p the products of
+# the quaternion's components (x, y, z, w = 0..3; p[4 i + j] = q_i q_j): matrix_columns' formulas
+_BASIS_A = np.array([5, 1, 2, 1, 0, 6, 2, 6, 0])  # yy xy xz / xy xx yz / xz yz xx
+_BASIS_B = np.array([10, 14, 13, 14, 10, 12, 13, 12, 5])  # zz wz wy / wz zz wx / wy wx yy
+_BASIS_SIGN = np.array([1.0, -1, 1, 1, 1, -1, -1, 1, 1])
+_BASIS_ONE = np.array([1.0, 0, 0, 0, 1, 0, 0, 0, 1])
+_BASIS_TWO = np.array([-2.0, 2, 2, 2, -2, 2, 2, 2, -2])
+
+
+@functools.lru_cache(maxsize=2048)
+def _weights(rows: tuple[int, ...], count: int) -> np.ndarray:
+    """The integer weights ``(count, m)`` that integrate the first ``count`` second differences
+    twice at chunk-relative ``rows`` (6.1; made once for each, as a pose asks for the same few)."""
+    j = np.arange(count, dtype=np.float64)[:, None]
+    w = np.maximum(np.array(rows, dtype=np.float64) + 1.0 - j, 0.0)
+    w[0] = 1.0
+    w.setflags(write=False)
+    return w
 
 
 def _exact_in_float(d: np.ndarray, length: int) -> bool:

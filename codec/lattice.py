@@ -296,11 +296,12 @@ def quantize(skeleton, world_rot, world_pos, rotations, translations, rot_joints
                      world_rotations=time_major(wr), world_positions=time_major(wp))
 
 
-def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None, continuous: bool = True) -> np.ndarray:
+def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None, continuous: bool = True, scale=None) -> np.ndarray:
     """One chunk's decoded rotations, component-major: ``(R, 4, L)`` from integers ``n (R, 3, L)``
     and the chunk's references ``(R, 3)``; `dequantize`'s formulas to a few ulps (SPEC.md 6.4),
     with signs made continuous along the chunk (``continuous=False``: as E(n) gives them, for a
-    few frames that are not consecutive).
+    few frames that are not consecutive). ``scale``: `chart_scales` of the steps and bases,
+    when the caller keeps it (the same for every chunk of a clip).
 
     The decoder's hot path, so the frame-independent part is folded into one 4 x 4 matrix per
     joint: with ``p = B (n s)``, ``|p| = s |n|`` (B is a rotation) and
@@ -308,23 +309,17 @@ def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None, continuous: b
     elementwise passes over contiguous rows and one batched matmul.
     """
     s = np.asarray(rot_steps, dtype=np.float64)
-    R = s.size
+    if scale is None:
+        scale = chart_scales(s, rot_bases)
     pr = ref_ints * s[:, None]  # (R, 3)
-    scale = np.zeros((R, 4, 4))
-    if rot_bases is None:
-        scale[:, [0, 1, 2], [0, 1, 2]] = 2.0 * s[:, None]
-    else:
+    if rot_bases is not None:
         pr = np.einsum("rij,rj->ri", rot_bases, pr)
-        scale[:, :3, :3] = rot_bases * (2.0 * s)[:, None, None]
-    scale[:, 3, 3] = 1.0
     m = quat.left_matrix(quat.from_mrp(pr)) @ scale  # (R, 4, 4)
     nf = np.asarray(n, dtype=np.float64)
-    sq = nf[:, 0] * nf[:, 0]
-    sq += nf[:, 1] * nf[:, 1]
-    sq += nf[:, 2] * nf[:, 2]
+    sq = np.einsum("rkl,rkl->rl", nf, nf) if nf.shape[2] < 8 else nf[:, 0] * nf[:, 0] + nf[:, 1] * nf[:, 1] + nf[:, 2] * nf[:, 2]
     sq *= (s * s)[:, None]
     inv = 1.0 / (1.0 + sq)
-    q = np.empty((R, 4, n.shape[2]))
+    q = np.empty((s.size, 4, n.shape[2]))
     np.multiply(nf, inv[:, None], out=q[:, :3])
     np.subtract(1.0, sq, out=q[:, 3])
     q[:, 3] *= inv
@@ -341,6 +336,18 @@ def dequantize_joint_major(rot_steps, ref_ints, n, rot_bases=None, continuous: b
             sign = np.where(flips, -1.0, 1.0)
             out[far, :, 1:] *= sign[:, None, :]
     return out
+
+
+def chart_scales(rot_steps, rot_bases=None) -> np.ndarray:
+    """``diag(2 s B, 1)`` of every coded joint, ``(R, 4, 4)`` (see `dequantize_joint_major`)."""
+    s = np.asarray(rot_steps, dtype=np.float64)
+    scale = np.zeros((s.size, 4, 4))
+    if rot_bases is None:
+        scale[:, [0, 1, 2], [0, 1, 2]] = 2.0 * s[:, None]
+    else:
+        scale[:, :3, :3] = rot_bases * (2.0 * s)[:, None, None]
+    scale[:, 3, 3] = 1.0
+    return scale
 
 
 _CAP = float(np.tan(np.pi / 8) ** 2)

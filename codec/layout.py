@@ -239,12 +239,20 @@ def parse_json(text: bytes, what: str):
 
 def uncoded_rotations(skeleton, coded) -> np.ndarray:
     """Joints whose rotation is a stored constant (``constant_rotations``), in joint order."""
-    return np.setdiff1d(np.arange(skeleton.joint_count), coded)
+    return np.flatnonzero(_uncoded(np.ones(skeleton.joint_count, dtype=bool), coded))
 
 
 def uncoded_translations(skeleton, coded) -> np.ndarray:
     """Joints with a position channel whose translation is a stored constant, in joint order."""
-    return np.setdiff1d(np.nonzero(skeleton.has_position)[0], coded)
+    return np.flatnonzero(_uncoded(skeleton.has_position.copy(), coded))
+
+
+def _uncoded(mask: np.ndarray, coded) -> np.ndarray:
+    """``mask`` without the joints ``coded`` (indices out of range ignored, as a set difference
+    would; a mask costs a few calls, ``setdiff1d`` a sort)."""
+    coded = np.asarray(coded, dtype=np.int64).reshape(-1)
+    mask[coded[(coded >= 0) & (coded < mask.size)]] = False
+    return mask
 
 
 # -- the chunk payload (SPEC 5) -------------------------------------------------------------------
@@ -275,7 +283,10 @@ def planes(values: np.ndarray) -> bytes:
 
 
 def _read_planes(buf: memoryview, pos: int, rows: int, cols: int, take: int | None = None) -> tuple[np.ndarray, int]:
-    """The block ``(rows, cols)``, or only its first ``take`` rows (``(take, cols)``)."""
+    """The block ``(rows, cols)``, or only its first ``take`` rows (``(take, cols)``). Few numpy
+    calls (a pose decodes small blocks, where each call's overhead is most of the cost): every
+    plane is one view of the buffer, and a value of one byte (or two, in a small block) is
+    unzigzagged by table."""
     count = rows * cols
     if pos >= len(buf):
         raise CorruptDataError("chunk payload is shorter than its header says")
@@ -283,22 +294,31 @@ def _read_planes(buf: memoryview, pos: int, rows: int, cols: int, take: int | No
     pos += 1
     if not 1 <= width <= 4:
         raise CorruptDataError(f"chunk payload has an invalid plane width {width}")
-    if pos + width * count > len(buf):
+    end = pos + width * count
+    if end > len(buf):
         raise CorruptDataError("chunk payload is shorter than its header says")
-    kind = np.int32 if width < 4 else np.int64  # holds the value unsigned; int32 halves the traffic
     take = rows if take is None else min(take, rows)
+    p = np.frombuffer(buf, dtype=np.uint8, count=width * count, offset=pos).reshape(width, cols, rows)
+    if take < rows:
+        p = p[:, :, :take]
+    if width == 1:
+        return _UNZIGZAG[p[0]].T, end  # a view: the block is column-major
+    kind = np.int32 if width < 4 else np.int64  # holds the value unsigned; int32 halves the traffic
+    u = p[width - 1].astype(kind)
+    for i in range(width - 2, -1, -1):
+        u <<= 8
+        u |= p[i]
+    if width == 2 and u.size <= 8192:  # a large block is faster by arithmetic than by gathering
+        return _UNZIGZAG[u].T, end
+    signed = u & 1
+    np.negative(signed, out=signed)
+    u >>= 1
+    u ^= signed  # zigzag inverse
+    return u.T, end
 
-    def plane(at):
-        p = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at)
-        return (p if take == rows else p.reshape(cols, rows)[:, :take]).astype(kind)
 
-    u = plane(pos)
-    pos += count
-    for i in range(1, width):
-        u |= plane(pos) << (8 * i)
-        pos += count
-    signed = (u >> 1) ^ -(u & 1)  # zigzag inverse
-    return signed.reshape(cols, take).T, pos  # a view: the block is column-major
+# zigzag inverse of every value of one or two bytes (256 KiB)
+_UNZIGZAG = ((np.arange(1 << 16, dtype=np.int32) >> 1) ^ -(np.arange(1 << 16, dtype=np.int32) & 1)).astype(np.int32)
 
 
 def read_planes(buf, pos: int, rows: int, cols: int) -> tuple[np.ndarray, int]:

@@ -228,8 +228,8 @@ class Collection:
     """A collection read like one file: ``with Archive(folder) as a: a.decode(a.names[0])``
     (`container.Archive` makes one for a collection folder, ``opener`` itself: it opens a shard).
 
-    ``names`` lists every clip, shard by shard; ``decode``, ``pose``, ``keyframes``, ``info`` and ``decoder``
-    take a clip name as `Archive`'s do. A shard is opened when one of its clips is first read
+    ``names`` lists every clip, shard by shard; ``decode``, ``window``, ``pose``, ``keyframes``, ``info``
+    and ``decoder`` take a clip name as `Archive`'s do. A shard is opened when one of its clips is first read
     (at most OPEN_SHARDS stay open), and checked then: size, catalog CRC-32, clip names.
     ``frames_of(name)`` and ``shard_of(name)`` answer from the index without opening a shard.
     """
@@ -242,11 +242,11 @@ class Collection:
             if not p.exists():
                 raise InputNotFoundError(f"{p}: no such collection", str(p))
             folder = _Folder(p, opener)
-        self.path = str(p)
+        self.path = str(p) if isinstance(folder, _Folder) else folder.root  # a URL stays as it is
         self._folder = folder
         data = folder.read_index()
         self.index_bytes = len(data)
-        self.shards, _ = parse_index(data, f"{p / INDEX_NAME}")
+        self.shards, _ = parse_index(data, f"{self.path}/{INDEX_NAME}")
         self._where = {n: i for i, s in enumerate(self.shards) for n in s.clips}
         self._frames = {n: t for s in self.shards for n, t in zip(s.clips, s.frames)}
         self.names = [n for s in self.shards for n in s.clips]
@@ -317,6 +317,9 @@ class Collection:
 
     def keyframes(self, name: str):
         return self._arc(name).keyframes(name)
+
+    def window(self, name: str, start: int, stop: int):
+        return self._arc(name).window(name, start, stop)
 
     def info(self, name: str) -> dict:
         return self._arc(name).info(name) | {"shard": self.shard_of(name).file}

@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from ..codec.clip import Clip
-from ..codec.decoder import EXPANSION, ClipDecoder, has_control_characters, read_skeleton
+from ..codec.skeleton import Skeleton
+from ..codec.decoder import EXPANSION, ClipDecoder, has_control_characters, make_skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InputNotFoundError, InvalidParameterError, UnsupportedVersionError
 from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, decompress, dictionary_decompressor, pack_meta,
@@ -36,6 +37,7 @@ from ..codec.layout import (DICTIONARY_MIN_CLIPS, FORMAT_VERSION, compress, deco
 from ..codec.tiers import KIND as TIERED, TIERS_VERSION, TieredDecoder, meta_kind
 from .atomic import atomic_writer, check_output
 from .names import NAME_MAX_BYTES, clip_name, name_problem, shown
+from .sources import is_url, open_source
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "write_archive", "read_encoded", "Archive", "SUFFIX"]
 
@@ -158,8 +160,11 @@ def _archive_image(clips: list[EncodedClip], dictionary: bool | None, names: lis
                 _write_frame(sg, ref, sk)
         if dictionary_frame is not None:
             _write_frame(f, "dictionary", dictionary_frame)
-        # the catalog is an attribute of /frames, in the header space HDF5 reserves anyway
-        ds = _byte_dataset(f, "frames", parts)
+        # the catalog is an attribute of /frames, in the header space HDF5 reserves anyway.
+        # Every object header, the catalog and the root's attributes come before the frames'
+        # bytes (HDF5 places a contiguous dataset's storage at its first write): a remote
+        # reader fetches what it needs to open the file in one range from its start
+        ds = _byte_dataset(f, "frames", parts, write=False)
         ds.attrs["catalog"] = np.frombuffer(frame, dtype=np.uint8)
         ds.attrs["catalog_crc32"] = np.uint64(zlib.crc32(frame))
         # the root's attributes are written last, once its links exist: 128 bytes less
@@ -167,6 +172,7 @@ def _archive_image(clips: list[EncodedClip], dictionary: bool | None, names: lis
         for key, value in (("format", _fixed(FORMAT_NAME)), ("format_version", np.int64(_version_of(clips))),
                            ("writer", _fixed(WRITER))):
             f.attrs[key] = value
+        _write_parts(ds, parts)
         f.flush()
         image = f.id.get_file_image()
     costs = {"names": names, "clip_bytes": [len(p) for p in parts], "skeletons": sum(map(len, skeleton_frames.values())),
@@ -219,17 +225,23 @@ def _layout(nbytes: int):
     return dcpl
 
 
-def _byte_dataset(group, name: str, parts: list[bytes]):
+def _byte_dataset(group, name: str, parts: list[bytes], write: bool = True):
     """A new 1-D uint8 dataset holding ``parts`` back to back, written part by part (no copy of
-    the whole). The layout does not change what a decoder reads."""
+    the whole; ``write=False``: later, by `_write_parts`). The layout does not change what a
+    decoder reads."""
     size = sum(len(b) for b in parts)
     ds = group.create_dataset(name, shape=(size,), dtype=np.uint8, dcpl=_layout(size))
+    if write:
+        _write_parts(ds, parts)
+    return ds
+
+
+def _write_parts(ds, parts: list[bytes]) -> None:
     offset = 0
     for b in parts:
         if b:
             ds[offset : offset + len(b)] = np.frombuffer(b, dtype=np.uint8)
         offset += len(b)
-    return ds
 
 
 def _write_frame(group, name: str, frame: bytes) -> None:
@@ -240,7 +252,8 @@ def _write_frame(group, name: str, frame: bytes) -> None:
 
 # -- reading ------------------------------------------------------------------------------------
 
-RAW_CACHE_BYTES = 16 << 20  # stored (compressed) bytes of the clips poses were taken from
+RAW_CACHE_BYTES = 16 << 20  # stored (compressed) chunk frames a pose read once, kept for its second touch
+PRELOAD_SKELETONS = 8  # shared skeletons read on opening (a file of many skeletons reads each on first use)
 CHUNK_CACHE = 64  # decoded chunks an open file keeps for poses (~250 KB each for 31 joints)
 
 # Limits of SPEC 7 (the metadata's are in codec.layout and codec.decoder)
@@ -278,12 +291,11 @@ class _Reader:
     bytes are in the file itself (SPEC 2): no external or soft link, no external raw storage,
     no virtual dataset, no filter; no dataset or attribute larger than the file."""
 
-    def __init__(self, path: str, file):
+    def __init__(self, path: str, file, size: int):
         import h5py
 
         self.h5py = h5py
-        self.path, self.file = path, file
-        self.size = os.fstat(file.id.get_vfd_handle()).st_size if _has_vfd_handle(file) else os.path.getsize(path)
+        self.path, self.file, self.size = path, file, size
 
     def child(self, group, name: str, kind: str, where: str):
         """``group/name`` (a dataset or a group, ``kind``), None when there is no such link."""
@@ -364,14 +376,6 @@ class _Reader:
         return _verified(ds[()].tobytes(), crc, where)
 
 
-def _has_vfd_handle(file) -> bool:
-    try:
-        file.id.get_vfd_handle()
-        return True
-    except Exception:  # noqa: BLE001 - a driver without a file descriptor: use the path
-        return False
-
-
 def _check_rows(where: str, clip_rows: list, index: np.ndarray, size: int) -> None:
     """SPEC 2.1: the clips' rows of the index do not overlap, nor do the bytes their frames
     name in /frames, and every frame is at least as long as the smallest zstd frame: so the
@@ -396,49 +400,54 @@ class Archive:
     """A mocodec file open for reading: ``with Archive(path) as a: clip = a.decode(a.names[0])``;
     for a collection folder, a `collection.Collection`, which reads the same way.
 
+    ``source``: a local path; a URL, read without downloading the file (any fsspec URL, e.g.
+    ``https://``, ``s3://``, with ``storage_options`` for fsspec; needs the `remote` extra); or
+    an open binary file object (read, seek, tell), which the caller closes. See
+    `formats.sources` and docs/archives.md: a clip, a frame range or a pose reads only its
+    frames' bytes, beside the file's structure read on opening.
+
     Opening checks the format name and version and the catalog (SPEC 2, 7); every frame's CRC-32
     is checked before it is decompressed, and every HDF5 object is checked to hold its bytes in
     the file itself before it is read. Decoded chunks of the last few clips are cached for `pose`.
+
+    An open Archive belongs to one process: in worker processes (a DataLoader's) open one in each
+    (`formats.dataset` does), never one opened before a fork.
     """
 
-    def __new__(cls, path, *args, **kwargs):
-        # a collection folder (formats/collection.py) reads like one file
+    def __new__(cls, source, *args, **kwargs):
+        # a collection folder (formats/collection.py) reads like one file, local or remote
         from .collection import Collection, is_collection
 
-        if cls is Archive and is_collection(path):
-            return Collection(path, Archive)
+        if cls is Archive:
+            if is_url(source):
+                from .sources import remote_collection
+
+                folder = remote_collection(source, kwargs.get("storage_options") or (args[0] if args else None), Archive)
+                if folder is not None:
+                    return Collection(folder.root, Archive, folder)
+            elif isinstance(source, (str, os.PathLike)) and is_collection(source):
+                return Collection(source, Archive)
         return super().__new__(cls)
 
-    def __init__(self, path):
-        import h5py
-
-        p = Path(path)
-        if not p.exists():
-            raise InputNotFoundError(f"{p}: no such file", str(p))
-        if p.is_dir():
-            raise InputNotFoundError(f"{p}: is a folder, expected a file", str(p))
-        if not p.is_file():  # a FIFO or a device would block or never end
-            raise InputNotFoundError(f"{p}: is not a regular file", str(p))
-        self.path = str(p)
-        try:
-            # libhdf5 never follows an external link here (`_Reader.child` refuses every link
-            # that is not a hard one before it is traversed; the link access list is not used)
-            self._file = h5py.File(p, "r", locking=False)
-        except OSError as e:
-            raise FormatError(f"{p}: not a mocodec file (not HDF5, or truncated: {str(e)[:200]})") from None
-        try:
-            with _hdf5_errors(self.path):
-                self._h5 = _Reader(self.path, self._file)
-                self._open()
-        except BaseException:
-            self._file.close()
-            raise
+    def __init__(self, source, storage_options: dict | None = None):
+        # libhdf5 never follows an external link here (`_Reader.child` refuses every link that
+        # is not a hard one before it is traversed; the link access list is not used)
+        self._source = open_source(source, storage_options)
+        self.path = self._source.name
+        self._file = self._source.h5
         self._decoders: dict[str, ClipDecoder] = {}
         self._datasets: dict = {}
         self._skeletons: dict = {}
         self._cache: OrderedDict = OrderedDict()
-        self._touched: OrderedDict = OrderedDict()  # chunks a pose has read once, not yet kept
-        self._raw: OrderedDict = OrderedDict()  # clips' stored bytes, for poses
+        self._touched: OrderedDict = OrderedDict()  # {(clip, chunk): its frame}: read once by a pose, not yet decoded whole
+        self._touched_bytes = 0
+        try:
+            with _hdf5_errors(self.path):
+                self._h5 = _Reader(self.path, self._file, self._source.size)
+                self._open()
+        except BaseException:
+            self._source.close()
+            raise
 
     def _open(self):
         """Check the format name and version, read the catalog and the dictionary."""
@@ -466,11 +475,41 @@ class Archive:
         frames = h5.child(root, "frames", "dataset", "/frames")
         if frames is None:
             raise FormatError(f"{self.path}: missing the /frames dataset (an incomplete or damaged file)")
-        self._frames = frames
+        self._frames = frames  # found once: every h5py lookup costs tens of microseconds
         self._size = int(frames.shape[0])
         self._entries, self._index, self._config = self._catalog()
         self.names = list(self._entries)
         self._dctx = self._dictionary()
+        self._bytes_of = self._frames_reader(frames)
+        self._preload_skeletons()
+
+    def _frames_reader(self, ds):
+        """A function (lo, hi) -> bytes lo:hi of /frames. Contiguous storage (what mocodec
+        writes for more than 60 KB of frames) is read as plain byte ranges of the file, at the
+        offset libhdf5 gives; compact storage (a small file) lives in its object header, read
+        once; any other layout through h5py."""
+        import h5py
+
+        size = ds.shape[0]
+        layout = ds.id.get_create_plist().get_layout()  # filters and external storage: refused by _Reader
+        if layout == h5py.h5d.CONTIGUOUS:
+            base = ds.id.get_offset()
+            if base is None:  # never written: no storage, every byte reads as zero
+                return lambda lo, hi: bytes(hi - lo)
+            if base + size > self._source.size:
+                raise CorruptDataError(f"{self.path}: /frames lies past the end of the file ({base + size:,} > "
+                                       f"{self._source.size:,} bytes): the file is truncated")
+            read = self._source.read
+            return lambda lo, hi: read(base + lo, hi - lo)
+        if layout == h5py.h5d.COMPACT:
+            whole = ds[()].tobytes()
+            return lambda lo, hi: whole[lo:hi]
+        return lambda lo, hi: ds[lo:hi].tobytes()
+
+    @property
+    def file_bytes(self) -> int:
+        """The file's size in bytes."""
+        return self._source.size
 
     def __enter__(self):
         return self
@@ -479,7 +518,7 @@ class Archive:
         self.close()
 
     def close(self):
-        self._file.close()
+        self._source.close()
 
     def _catalog(self):
         """({clip name: its entry} in stored order, the index (F, 4), the shared config or
@@ -552,7 +591,7 @@ class Archive:
             raise CorruptDataError(f"{what}: the frame lies past the end of the data (truncated file?)")
         if block is None:
             with _hdf5_errors(self.path):
-                raw = ds[off : off + length].tobytes()
+                raw = self._bytes_of(off, off + length)
         else:
             raw = block[1][off - block[0] : off - block[0] + length]
         return _verified(raw, crc, what)
@@ -564,24 +603,7 @@ class Archive:
         lo = int(rows[:, 0].min())
         hi = min(size, int((rows[:, 0] + rows[:, 1]).max()))
         with _hdf5_errors(self.path):
-            return lo, ds[lo:hi].tobytes()
-
-    def _stored(self, name: str) -> tuple[int, bytes] | None:
-        """A clip's stored bytes ``(offset, bytes)``, read once for all its poses (one h5py read
-        instead of one a chunk), the last few clips kept up to RAW_CACHE_BYTES; None for a clip
-        larger than that."""
-        hit = self._raw.get(name)
-        if hit is not None:
-            self._raw.move_to_end(name)
-            return hit
-        _, index, _ = self._dataset(name)
-        if int(index[:, 1].sum()) > RAW_CACHE_BYTES:
-            return None
-        hit = self._span(name, 0, index.shape[0] - 2)
-        self._raw[name] = hit
-        while sum(len(b) for _, b in self._raw.values()) > RAW_CACHE_BYTES:
-            self._raw.popitem(last=False)
-        return hit
+            return lo, self._bytes_of(lo, hi)
 
     def decoder(self, name: str) -> ClipDecoder | TieredDecoder:
         """The clip's `ClipDecoder`, or `tiers.TieredDecoder` for a tiered clip (made once):
@@ -617,9 +639,9 @@ class Archive:
         where = f"{self.path}: the zstd dictionary"
         return dictionary_decompressor(decompress(self._h5.frame(ds, where), where, limit=DICTIONARY_MAX), where)
 
-    def _shared_skeleton(self, ref: str) -> dict | None:
-        """A skeleton stored once in /skeletons for the clips that share it (checked, cached),
-        or None when there is no such dataset."""
+    def _shared_skeleton(self, ref: str) -> Skeleton | None:
+        """A skeleton stored once in /skeletons for the clips that share it (checked and made
+        once), or None when there is no such dataset."""
         hit = self._skeletons.get(ref)
         if hit is not None:
             return hit
@@ -631,8 +653,19 @@ class Archive:
             if ds is None:
                 return None
             frame = h5.frame(ds, where)
-        self._skeletons[ref] = read_skeleton(frame, where)
+        self._skeletons[ref] = make_skeleton(frame, where)
         return self._skeletons[ref]
+
+    def _preload_skeletons(self) -> None:
+        """Read a few shared skeletons with the rest of the structure, so that no clip's first
+        pose waits on HDF5; a damaged one is left for the clip that uses it to report."""
+        try:
+            group = self._h5.child(self._file, "skeletons", "group", "/skeletons")
+            refs = list(group.keys()) if group is not None and len(group) <= PRELOAD_SKELETONS else []
+            for ref in refs:
+                self._shared_skeleton(ref)
+        except (FormatError, CorruptDataError, KeyError, OSError, RuntimeError, ValueError, TypeError):
+            self._skeletons.clear()  # read again, and reported, by the clip that needs it
 
     def info(self, name: str) -> dict:
         _, index, _ = self._dataset(name)
@@ -654,16 +687,18 @@ class Archive:
 
     def _rows(self, name: str, c: int, k: int, n: int):
         """Frames ``k .. k + n - 1`` of chunk c (views of a kept chunk: read, do not write). The
-        first touch of a chunk decodes only those rows; a chunk touched again is decoded whole
-        and kept, so nearby poses are cheap."""
+        first touch of a chunk reads only its frame and decodes only those rows; a chunk touched
+        again is decoded whole (from the frame kept since) and kept, so nearby poses are cheap."""
         key = (name, c)
         if key in self._cache or key in self._touched:
             r, t = self._chunk(name, c)
             return r[k : k + n], t[k : k + n]
-        self._touched[key] = None
-        if len(self._touched) > 4 * CHUNK_CACHE:
-            self._touched.popitem(last=False)
-        return self.decoder(name).rows(c, self._frame(name, c + 1, self._stored(name)), range(k, k + n))
+        frame = self._frame(name, c + 1)
+        self._touched[key] = frame
+        self._touched_bytes += len(frame)
+        while len(self._touched) > 4 * CHUNK_CACHE or self._touched_bytes > RAW_CACHE_BYTES:
+            self._touched_bytes -= len(self._touched.popitem(last=False)[1])
+        return self.decoder(name).rows(c, frame, range(k, k + n))
 
     def _chunk(self, name: str, c: int):
         key = (name, c)
@@ -671,7 +706,12 @@ class Archive:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
-        out = self.decoder(name).chunk(c, self._frame(name, c + 1, self._stored(name)))
+        frame = self._touched.pop(key, None)
+        if frame is None:
+            frame = self._frame(name, c + 1)
+        else:
+            self._touched_bytes -= len(frame)
+        out = self.decoder(name).chunk(c, frame)
         self._cache[key] = out
         if len(self._cache) > CHUNK_CACHE:
             self._cache.popitem(last=False)
@@ -715,6 +755,37 @@ class Archive:
         dec = self.decoder(name)
         block = self._span(name, 0, dec.chunk_count - 1)
         return dec.keyframes(lambda c: self._frame(name, c + 1, block))
+
+    def frames_of(self, name: str) -> int:
+        """The clip's frame count (from its metadata, read once)."""
+        return self.decoder(name).frame_count
+
+    def window(self, name: str, start: int, stop: int):
+        """Frames ``start:stop`` of a clip as arrays: local rotations ``(n, J, 4)`` (sign-continuous)
+        and translations ``(n, J, 3)``. Unlike `decode`, the chunks decoded are kept (as for
+        `pose`), so windows that overlap them later cost a copy (`formats.dataset`). A tiered
+        clip's window is its finest tier's decode."""
+        if self._tiered(name, None) is not None:
+            clip = self.decode(name, start, stop)
+            return clip.rotations, clip.translations
+        dec = self.decoder(name)
+        a, b = dec.frame_range(start, stop)
+        bounds = dec.starts.tolist() + [dec.frame_count]
+        chunks = dec.chunks_of(a, b)
+        if len(chunks) == 1:
+            lo = bounds[chunks[0]]
+            r, t = self._chunk(name, chunks[0])
+            return r[a - lo : b - lo].copy(), t[a - lo : b - lo].copy()
+        J = dec.skeleton.joint_count
+        rot, tr = np.empty((b - a, J, 4)), np.empty((b - a, J, 3))
+        for c in chunks:
+            lo, hi = bounds[c], bounds[c + 1]
+            x, y = max(a, lo), min(b, hi)
+            r, t = self._chunk(name, c)
+            rot[x - a : y - a] = r[x - lo : y - lo]
+            tr[x - a : y - a] = t[x - lo : y - lo]
+        dec.continue_signs(rot, a)
+        return rot, tr
 
     def pose(self, name: str, time: float, tier: int | None = None):
         """Local rotations ``(J, 4)`` and translations ``(J, 3)`` at ``time`` seconds, interpolated

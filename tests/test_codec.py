@@ -147,22 +147,6 @@ def test_a_first_pose_decodes_only_its_frames_and_matches_the_whole_chunk(data_d
         np.testing.assert_allclose(t, back.translations[i], atol=1e-12)
 
 
-def test_poses_read_a_clips_stored_bytes_once_within_a_budget(data_dir, tmp_path, monkeypatch):
-    from mocodec.formats import container
-
-    clip = load_clip(data_dir / "cmu_asfamc/usc_csci520_starter/07_05-walk.amc")
-    back, path = roundtrip(clip, EncoderSettings(chunk_frames=64), tmp_path)
-    for budget, kept in ((16 << 20, True), (100, False)):  # a clip over the budget is read chunk by chunk
-        monkeypatch.setattr(container, "RAW_CACHE_BYTES", budget)
-        with Archive(path) as a:
-            name = a.names[0]
-            for i in (10, 150, 300):
-                r, t = a.pose(name, i / clip.fps)
-                np.testing.assert_allclose(np.abs(np.einsum("jk,jk->j", r, back.rotations[i])), 1.0, atol=1e-12)
-                np.testing.assert_allclose(t, back.translations[i], atol=1e-12)
-            assert (name in a._raw) is kept
-
-
 def test_constant_tracks_are_stored_once(data_dir):
     clip = load_clip(data_dir / "bandai_namco/dataset-1_bow_angry_001.bvh")
     enc = encode(clip)

@@ -142,3 +142,10 @@ def test_joint_major_dequantize_is_the_formulas_with_continuous_signs():
     dots = np.einsum("kl,kl->l", got[3, :, 1:], got[3, :, :-1])
     assert dots.min() > 0.99  # continuous signs, across the jump too
     assert (np.einsum("lk,lk->l", want[1:, 3], want[:-1, 3]) < 0).any()  # where the formulas alone flip
+
+
+def test_chart_bases_of_many_quaternions_are_each_ones_bits():
+    from mocodec.codec.decoder import basis_matrix
+
+    q = np.random.default_rng(1).normal(size=(300, 4)).astype(np.float32)
+    np.testing.assert_array_equal(basis_matrix(q), np.stack([basis_matrix(x) for x in q]))

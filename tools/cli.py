@@ -153,7 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="describe mocap files: skeleton, frames, rate, units, tracks",
                        description="Describe mocap files (BVH, ASF/AMC, C3D): skeleton or markers, frames, rate, duration, units, tracks; "
                                    "or .mch5 files: clips, sizes, ratios, settings.")
-    p.add_argument("files", nargs="+", metavar="FILE", help="BVH, AMC, C3D or .mch5 files")
+    p.add_argument("files", nargs="+", metavar="FILE", help="BVH, AMC, C3D or .mch5 files, collection folders, or the URL of a .mch5 file or "
+                        "collection (https://, s3://, any fsspec URL; reads only its catalog and metadata)")
     add_input_options(p)
     p.add_argument("--json", action="store_true",
                    help="print JSON instead of text: always a list, one object per file, in the order given")

@@ -20,6 +20,7 @@ from ..formats.atomic import check_output, is_source, refuse_overwrite_input, re
 from ..formats.bvh import write_bvh
 from ..formats.collection import INDEX_NAME, SHARD_CLIPS, is_collection
 from ..formats.container import SUFFIX, Archive, clip_name_problem, shown
+from ..formats.sources import is_url
 from .batch import Stopped, Target, describe_plan, find_inputs, plan_names, run_targets
 from .cluster import connect, encode_collection
 from .inputs import add_input_options
@@ -46,7 +47,9 @@ def parse_length_mm(text: str) -> float:
 
 
 def is_container(path) -> bool:
-    if is_collection(path):
+    """Whether ``path`` names a mocodec file or collection; a URL always does (`Archive` says
+    if it is not)."""
+    if is_url(path) or is_collection(path):
         return True
     try:
         with open(path, "rb") as f:
@@ -384,14 +387,12 @@ def _inside(folder: Path, name: str) -> Path:
 
 
 def container_info(path) -> dict:
-    import os
-
     with Archive(path) as arc:
         clips = [arc.info(n) | {"stored_name": n} for n in arc.names]
         shared = arc.shared_bytes()
         catalog = arc.catalog_bytes
         index = getattr(arc, "index_bytes", 0)  # a collection's index file
-        size = arc.file_bytes if index else os.path.getsize(path)
+        size = arc.file_bytes
     payload = sum(c["bytes"] for c in clips)
     for c in clips:
         c["ratio"] = c["frame_count"] * c["joint_count"] * 28 / c["bytes"]
@@ -494,7 +495,9 @@ def add_parsers(sub) -> None:
                        description="Decode a clip of a .mch5 file, whole or a frame range, to BVH with the source's "
                                    "skeleton and channel layout. Every output is checked before the first is written: "
                                    "an existing file is replaced only with --force, a clip's source file never.")
-    p.add_argument("input", metavar="IN.mch5")
+    p.add_argument("input", metavar="IN.mch5",
+                   help="a .mch5 file or collection folder, or a URL of one (https://, s3://, any fsspec URL: "
+                        "only the bytes of the clips decoded are fetched; needs mocodec[remote])")
     p.add_argument("output", metavar="OUT.bvh|DIR",
                    help="a BVH file, or a folder to get every clip as <clip>.bvh (a name with no suffix that does "
                         "not exist yet is made as a folder)")
