@@ -77,10 +77,6 @@ def resolve_skeleton(meta: dict, what: str, skeletons=None) -> None:
         if found is None:
             raise FormatError(f"{what}: its skeleton {ref!r} is not in /skeletons")
         meta["skeleton"] = found if isinstance(found, (dict, Skeleton)) else read_skeleton(found, f"{what}: skeleton {ref!r}")
-    missing = [k for k in REQUIRED if k not in meta]
-    if missing:
-        raise FormatError(f"{what}: metadata lacks {', '.join(missing)}")
-    return meta
 
 
 def read_skeleton(frame: bytes, where: str) -> dict:

@@ -340,7 +340,8 @@ class TieredDecoder:
         if meta.get("interpolation", LINEAR) != LINEAR:
             raise FormatError(f"{what}: interpolation {meta.get('interpolation')!r} is not one this decoder knows")
         try:
-            self.skeleton = Skeleton.from_dict(meta["skeleton"])
+            sk = meta["skeleton"]  # a shared skeleton may come made already (container.Archive)
+            self.skeleton = sk if isinstance(sk, Skeleton) else Skeleton.from_dict(sk)
             unit = Unit(str(meta["unit"]["name"]), float(meta["unit"]["metres"]))
             frame_time = float(meta["frame_time"])
         except (KeyError, TypeError, ValueError) as e:
