@@ -191,6 +191,8 @@ def test_invalid_vectors_are_rejected_when_read_from_afar(name, tmp_path):
             with Archive(f"{url}/{name}" + ("/" if src.is_dir() else "")) as a:
                 for n in a.names:
                     a.decode(n)
+                for f in a.files:  # a lossless file's stored source files (SPEC 11)
+                    a.read_file(f)
         # the structure's cache blocks, then each frame asked for once (a small file's frames lie
         # in its first block too): bounded by the files' size
         assert counter.bytes <= 2 * size
