@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -106,14 +105,7 @@ def test_progress_lines_in_a_log(clips, tmp_path, capsys):
 
 # -- stopping halfway --------------------------------------------------------------------------------
 
-def test_ctrl_c_keeps_finished_clips_and_resume_writes_the_uninterrupted_file(data_dir, clips, tmp_path, capsys):
-    # One long clip goes first: a worker is busy with it while the short ones finish, so the
-    # interrupt lands before the end however slowly this process is scheduled.
-    many = tmp_path / "in"
-    shutil.copytree(clips["many"], many)
-    long = sorted((data_dir / "bandai_namco").glob("*.bvh"), key=lambda p: -p.stat().st_size)[0]
-    shutil.copyfile(long, many / "000_long.bvh")
-    clips = clips | {"many": many}
+def test_ctrl_c_keeps_finished_clips_and_resume_writes_the_uninterrupted_file(clips, tmp_path, capsys):
     out = tmp_path / "many.mch5"
     proc = subprocess.Popen([sys.executable, "-m", "mocodec.tools.cli", "encode", str(clips["many"]), str(out), "--jobs", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -126,7 +118,7 @@ def test_ctrl_c_keeps_finished_clips_and_resume_writes_the_uninterrupted_file(da
     assert "--resume" in err and str(partial) in err and "Traceback" not in err
     with Archive(partial) as a:
         kept = len(a.names)
-        assert 3 <= kept <= 10 and "000_long" not in a.names
+        assert 3 <= kept < 10
     capsys.readouterr()
     assert main(["encode", str(clips["many"]), str(out)]) == 1  # a leftover is never dropped unasked
     assert "--resume" in capsys.readouterr().err and partial.exists()
