@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -36,3 +37,10 @@ def data_dir() -> Path:
     if not (DATA / "clips.csv").exists():
         pytest.skip(f"no dev clips at {DATA}")
     return DATA
+
+
+def default_sigint():
+    """``preexec_fn`` for a child that a test stops with SIGINT as Ctrl-C would: a shell running
+    the tests in the background ignores SIGINT, its children inherit that, and Python then never
+    raises KeyboardInterrupt; the child gets the default back."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

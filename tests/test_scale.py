@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import default_sigint
 
 from mocodec.codec.errors import CorruptDataError, FormatError, InvalidParameterError
 from mocodec.formats.bvh import read_bvh, write_bvh
@@ -108,7 +109,7 @@ def test_progress_lines_in_a_log(clips, tmp_path, capsys):
 def test_ctrl_c_keeps_finished_clips_and_resume_writes_the_uninterrupted_file(clips, tmp_path, capsys):
     out = tmp_path / "many.mch5"
     proc = subprocess.Popen([sys.executable, "-m", "mocodec.tools.cli", "encode", str(clips["many"]), str(out), "--jobs", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     seen = [proc.stdout.readline() for _ in range(3)]
     proc.send_signal(signal.SIGINT)
     rest, err = proc.communicate(timeout=120)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import DATA, REPO
+from conftest import DATA, REPO, default_sigint
 from mocodec.codec.decoder import ClipDecoder
 from mocodec.codec.encoder import EncoderSettings, encode
 from mocodec.codec.engine import engine_keys
@@ -128,7 +128,8 @@ def test_decoded_errors_are_the_encoders_and_within_the_bound(example):
     assert np.allclose(d["errors"]["shell_mm"], shell.max(axis=1), atol=1e-5)
     assert d["errors"]["shell_at"] == shell.argmax(axis=1).tolist()
     assert max(d["errors"]["shell_mm"]) <= 1.0 + 1e-6
-    assert d["max_shell_mm"] == pytest.approx(enc.meta["max_error_mm"], abs=1e-6)
+    # the encoder's stored worst error covers the shell and every joint's and end site's position
+    assert max(d["max_shell_mm"], d["max_position_mm"]) == pytest.approx(enc.meta["max_error_mm"], abs=1e-6)
     pos = np.linalg.norm(world_points(clip.skeleton, back.rotations, back.translations)
                          - world_points(clip.skeleton, clip.rotations, clip.translations), axis=-1) * clip.unit.mm
     assert np.allclose(d["errors"]["position_mm"], pos.max(axis=1), atol=1e-5)
@@ -315,7 +316,8 @@ def viewer_process(*argv, browser=None):
     else:
         env["BROWSER"] = browser
     proc = subprocess.Popen([sys.executable, "-m", "mocodec.tools.cli", "view", *opening, "--port", "0", *map(str, argv)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=default_sigint)
     try:
         url, seen = None, []
         for line in proc.stdout:
