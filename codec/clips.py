@@ -14,12 +14,14 @@ __all__ = ["open_decoder"]
 
 
 def open_decoder(meta_frame: bytes, skeletons=None, dctx=None, what: str = "clip",
-                 stored_bytes: int | None = None) -> ClipDecoder:
+                 stored_bytes: int | None = None, skeleton_fields=None) -> ClipDecoder:
     """The decoder of the clip whose metadata frame this is (same arguments as `ClipDecoder`;
-    ``stored_bytes`` bounds what a clip may decode to, SPEC 7.1)."""
+    ``stored_bytes`` bounds what a clip may decode to, SPEC 7.1). ``skeleton_fields``: where a
+    lossless clip finds a shared skeleton's stored fields, when ``skeletons`` gives made
+    `Skeleton`s (default: ``skeletons``)."""
     kind = meta_kind(decompress(meta_frame, f"{what} metadata", dctx))
     if kind == KIND:
-        dec = LosslessDecoder(meta_frame, skeletons, dctx, what)
+        dec = LosslessDecoder(meta_frame, skeleton_fields or skeletons, dctx, what)
         if stored_bytes is not None and dec.frame_count * dec.skeleton.joint_count > EXPANSION * stored_bytes:
             raise FormatError(f"{what}: {dec.frame_count:,} frames of {dec.skeleton.joint_count} joints are more than the "
                               f"{stored_bytes:,} bytes the clip stores can hold ({EXPANSION:,} joint-frames a byte)")

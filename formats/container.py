@@ -29,7 +29,7 @@ import numpy as np
 
 from ..codec.clip import Clip
 from ..codec.clips import open_decoder
-from ..codec.decoder import EXPANSION, ClipDecoder, make_skeleton
+from ..codec.decoder import EXPANSION, ClipDecoder, make_skeleton, read_skeleton
 from ..codec.skeleton import Skeleton
 from ..codec.encoder import WRITER, EncodedClip
 from ..codec.errors import CorruptDataError, FormatError, InvalidParameterError, UnsupportedVersionError
@@ -740,7 +740,7 @@ class Archive:
             what = f"{self.path}: clip {shown(repr(name))}"
             _, index, _ = self._dataset(name)
             dec = open_decoder(self._frame(name, 0), self._shared_skeleton, self._dctx, what,
-                               stored_bytes=int(index[:, 1].sum()))
+                               stored_bytes=int(index[:, 1].sum()), skeleton_fields=self._shared_skeleton_fields)
             if index.shape[0] != dec.chunk_count + 1:
                 raise FormatError(f"{what}: its index has {index.shape[0] - 1} chunks, its metadata {dec.chunk_count}")
             self._decoders[name] = dec
@@ -771,16 +771,24 @@ class Archive:
         hit = self._skeletons.get(ref)
         if hit is not None:
             return hit
+        frame = self._skeleton_frame(ref)
+        if frame is None:
+            return None
+        self._skeletons[ref] = make_skeleton(frame, f"{self.path}: skeleton {shown(repr(ref))}")
+        return self._skeletons[ref]
+
+    def _shared_skeleton_fields(self, ref: str) -> dict | None:
+        """A shared skeleton's fields as stored (a lossless AMC clip needs its ``acclaim`` dofs
+        and axes, which a made `Skeleton` does not keep), or None when there is none."""
+        frame = self._skeleton_frame(ref)
+        return None if frame is None else read_skeleton(frame, f"{self.path}: skeleton {shown(repr(ref))}")
+
+    def _skeleton_frame(self, ref: str) -> bytes | None:
         h5 = self._h5
-        where = f"{self.path}: skeleton {shown(repr(ref))}"
         with _hdf5_errors(self.path):
             group = h5.child(self._file, "skeletons", "group", "/skeletons")
             ds = None if group is None or clip_name_problem(ref) else h5.child(group, ref, "dataset", f"/skeletons/{shown(ref)}")
-            if ds is None:
-                return None
-            frame = h5.frame(ds, where)
-        self._skeletons[ref] = make_skeleton(frame, where)
-        return self._skeletons[ref]
+            return None if ds is None else h5.frame(ds, f"{self.path}: skeleton {shown(repr(ref))}")
 
     def _preload_skeletons(self) -> None:
         """Read a few shared skeletons with the rest of the structure, so that no clip's first
