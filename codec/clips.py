@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from .decoder import EXPANSION, ClipDecoder
 from .errors import FormatError
-from .layout import decompress
-from .lossless_clip import KIND, LosslessDecoder, meta_kind
+from .layout import decompress, meta_kind
+from .lossless_clip import KIND, LosslessDecoder
 from .tiers import KIND as TIERED, TieredDecoder
 
 __all__ = ["open_decoder"]

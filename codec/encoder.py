@@ -24,7 +24,7 @@ from .keyframes import METHODS, select_keyframes, uniform
 from .kinematics import forward_kinematics
 from .lattice import Quantized, bases_for, chunk_of_frames, dequantize, quantize, splice
 from .layout import FORMAT_VERSION, compress, pack_chunk, pack_meta, uncoded_rotations, uncoded_translations, zstd_level
-from .metrics import ACL_SHELL_MM, JointPoints, matrix_columns, point_errors, points_worst
+from .metrics import ACL_SHELL_MM, JointPoints, point_errors, points_worst
 from .repair import repair
 from .streams import join, spline_prediction, split
 

@@ -30,7 +30,7 @@ import zstandard
 from .errors import CorruptDataError, FormatError
 
 __all__ = ["FORMAT_VERSION", "ZSTD_LEVEL", "ZSTD_LEVEL_HIGH", "zstd_level", "compress", "decompress",
-           "dictionary_decompressor", "train_dictionary", "METADATA_MAX", "parse_json", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
+           "dictionary_decompressor", "train_dictionary", "METADATA_MAX", "parse_json", "meta_kind", "DICTIONARY_MIN_CLIPS", "pack_meta", "unpack_meta", "uncoded_rotations", "uncoded_translations",
            "pack_chunk", "unpack_chunk", "planes", "read_planes", "zigzag", "unzigzag"]
 
 FORMAT_VERSION = 3  # append-only history in SPEC.md; a decoder reads the versions it knows
@@ -235,6 +235,18 @@ def parse_json(text: bytes, what: str):
         raise FormatError(f"{what}: its JSON is nested too deeply") from None
     except (UnicodeDecodeError, ValueError) as e:
         raise FormatError(f"{what}: its JSON does not parse ({str(e)[:120]})") from None
+
+
+def meta_kind(content: bytes) -> str | None:
+    """The ``kind`` field of a metadata frame's content, read before the decoder is chosen:
+    None for section 4's clips (they have none), ``"keys"`` for tiered (SPEC 10), ``"lossless"``
+    (SPEC 11); content that does not parse is None too, left to the decoder to refuse."""
+    try:
+        n = int.from_bytes(content[:4], "little")
+        meta = parse_json(content[4 : 4 + n], "metadata")
+    except FormatError:
+        return None
+    return meta.get("kind") if isinstance(meta, dict) else None
 
 
 def uncoded_rotations(skeleton, coded) -> np.ndarray:

@@ -28,7 +28,7 @@ from .lossless import Chunk, decode_chunk
 from .skeleton import Skeleton
 from .units import Unit
 
-__all__ = ["KIND", "TEXT_KINDS", "pack_meta", "unpack_meta", "LosslessClip", "LosslessDecoder", "meta_kind"]
+__all__ = ["KIND", "TEXT_KINDS", "pack_meta", "unpack_meta", "LosslessClip", "LosslessDecoder"]
 
 KIND = "lossless"  # the metadata's "kind" (stored: never renamed)
 TEXT_KINDS = ("bvh", "amc")
@@ -78,17 +78,6 @@ def unpack_meta(data: bytes, what: str) -> tuple[dict, Columns, np.ndarray, list
         parts.append(data[pos : pos + x])
         pos += x
     return meta, columns, value_columns, parts
-
-
-def meta_kind(content: bytes) -> str | None:
-    """The ``kind`` field of a metadata frame's content, or None (a lossy clip's metadata has
-    none), without reading the rest."""
-    try:
-        n = int.from_bytes(content[:4], "little")
-        meta = json.loads(content[4 : 4 + n].decode("utf-8"))
-    except (ValueError, UnicodeDecodeError, RecursionError):
-        return None  # not a lossless clip's: the section 4 decoder says what is wrong
-    return meta.get("kind") if isinstance(meta, dict) else None
 
 
 class LosslessClip(EncodedClip):

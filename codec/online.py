@@ -177,7 +177,6 @@ class OnlineEncoder:
     def _block(self, B: int) -> Block:
         """Keys of frames E + 1 .. E + B (the buffer holds frames E .. E + B and maybe more)."""
         J = self.skeleton.joint_count
-        E = self._E
         self._ref = None
         src_r, src_t = self._buf_r[: B + 1], self._buf_t[: B + 1]
         # per channel values (B + 1, 2J, 4): rotations, then translations (4th component unused)

@@ -30,12 +30,12 @@ from .engine import LINEAR, engine_error, engine_keys
 from .errors import FormatError, InvalidParameterError
 from .keystream import (FLOAT32, NORMALIZED_INT16, ROTATION, TRANSLATION, KeyHeader, KeyRecord, KeySet,
                         pack_records, unpack_records)
-from .layout import FORMAT_VERSION, compress, decompress, pack_meta, parse_json, unpack_meta
+from .layout import FORMAT_VERSION, compress, decompress, pack_meta, unpack_meta
 from .metrics import ACL_SHELL_MM
 from .skeleton import Skeleton
 from .units import Unit
 
-__all__ = ["KIND", "Tier", "KeyTiers", "TierSettings", "build_tiers", "encode_tiers", "TieredDecoder", "meta_kind", "DEFAULT_TIERS_MM",
+__all__ = ["KIND", "Tier", "KeyTiers", "TierSettings", "build_tiers", "encode_tiers", "TieredDecoder", "DEFAULT_TIERS_MM",
            "parse_tiers", "TIERS_VERSION"]
 
 KIND = "keys"  # the metadata's "kind" of a tiered clip (stored: never renamed)
@@ -257,17 +257,6 @@ def _merge_records(records: list, fixes: list) -> list:
 
 
 # -- in a file (SPEC 10) ---------------------------------------------------------------------------
-
-def meta_kind(content: bytes) -> str | None:
-    """The ``kind`` field of a metadata frame's content, or None (a lattice clip has none, and
-    content that does not parse is left to the decoder to refuse)."""
-    try:
-        n = int.from_bytes(content[:4], "little")
-        meta = parse_json(content[4 : 4 + n], "metadata")
-    except FormatError:
-        return None
-    return meta.get("kind") if isinstance(meta, dict) else None
-
 
 def encode_tiers(clip: Clip, bounds_mm=DEFAULT_TIERS_MM, shell_mm: float = ACL_SHELL_MM, source: dict | None = None):
     """A tiered clip as frames for a container: an `encoder.EncodedClip` whose frames are the
